@@ -1,0 +1,183 @@
+"""Making LunarLander environments: seeds, perturbations, reward parts.
+
+Seeds are split three ways, and the split is the same everywhere in the course:
+
+* training seeds (``0 <= seed < 100_000``) for everything an agent learns from:
+  exploration, demonstrations, DAgger rollouts;
+* validation seeds (``VALIDATION_SEEDS``) for choosing between checkpoints;
+* evaluation seeds (``EVAL_SEEDS``), held out: only the evaluation protocol
+  runs them, and :func:`check_training_seed` refuses them everywhere else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Iterable, Mapping
+
+import gymnasium as gym
+import numpy as np
+
+ENV_ID = "LunarLander-v3"
+N_ACTIONS = 4
+OBS_DIM = 8
+ACTION_NAMES = ("noop", "left engine", "main engine", "right engine")
+OBS_NAMES = ("x", "y", "vx", "vy", "angle", "angular velocity", "left leg", "right leg")
+MAX_STEPS = 1000
+SOLVED_RETURN = 200.0
+
+TRAIN_SEED_LIMIT = 100_000
+EVAL_SEEDS = tuple(range(1_000_000, 1_000_100))
+VALIDATION_SEEDS = tuple(range(2_000_000, 2_000_030))
+
+
+def check_training_seed(seed: int) -> int:
+    """Return ``seed`` if it may be used for training, else raise ValueError."""
+    seed = int(seed)
+    if not 0 <= seed < TRAIN_SEED_LIMIT:
+        raise ValueError(
+            f"seed {seed} is not a training seed: training seeds lie in "
+            f"[0, {TRAIN_SEED_LIMIT}); evaluation seeds {EVAL_SEEDS[0]}..{EVAL_SEEDS[-1]} "
+            f"and validation seeds {VALIDATION_SEEDS[0]}..{VALIDATION_SEEDS[-1]} are held out"
+        )
+    return seed
+
+
+def training_seeds(n: int, start: int = 0) -> list[int]:
+    """``n`` consecutive training seeds from ``start``."""
+    return [check_training_seed(s) for s in range(start, start + n)]
+
+
+@dataclasses.dataclass(frozen=True)
+class Perturbation:
+    """Changed physical conditions, for robustness tests.
+
+    gravity: in (-12, 0), Gymnasium's allowed range (the default world is -10).
+    wind_power: 0 to 20; turbulence_power: 0 to 2. Wind is on when either is > 0.
+    push: the size of an extra random shove applied to the lander at reset,
+    in the units of the environment's own initial random force (0 to 3).
+    """
+
+    gravity: float = -10.0
+    wind_power: float = 0.0
+    turbulence_power: float = 0.0
+    push: float = 0.0
+
+    def __post_init__(self):
+        checks = {
+            "gravity": (-12.0 < self.gravity < 0.0, "in (-12, 0)"),
+            "wind_power": (0.0 <= self.wind_power <= 20.0, "in [0, 20]"),
+            "turbulence_power": (0.0 <= self.turbulence_power <= 2.0, "in [0, 2]"),
+            "push": (0.0 <= self.push <= 3.0, "in [0, 3]"),
+        }
+        for name, (ok, allowed) in checks.items():
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or not ok:
+                raise ValueError(f"perturbation {name}={value!r} is out of range: allowed {allowed}")
+
+    @classmethod
+    def from_any(cls, value: "Perturbation | Mapping[str, Any] | None") -> "Perturbation":
+        """Accept a Perturbation, a dict of its fields, or None (no perturbation)."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, Mapping):
+            allowed = [f.name for f in dataclasses.fields(cls)]
+            unknown = sorted(set(value) - set(allowed))
+            if unknown:
+                raise ValueError(f"unknown perturbation {unknown}: allowed are {allowed}")
+            return cls(**value)
+        raise TypeError(f"a perturbation is a Perturbation, a dict or None, not {type(value).__name__}")
+
+    @property
+    def is_default(self) -> bool:
+        return self == Perturbation()
+
+
+class InitialPush(gym.Wrapper):
+    """Shove the lander once at reset, with a random force drawn from the env's own RNG."""
+
+    def __init__(self, env: gym.Env, push: float):
+        super().__init__(env)
+        self.push = push
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        if self.push > 0:
+            from gymnasium.envs.box2d.lunar_lander import INITIAL_RANDOM
+
+            base = self.env.unwrapped
+            fx, fy = base.np_random.uniform(-INITIAL_RANDOM, INITIAL_RANDOM, size=2) * self.push
+            base.lander.ApplyForceToCenter((float(fx), float(fy)), True)
+        return obs, info
+
+
+def make_env(perturbation: "Perturbation | Mapping[str, Any] | None" = None,
+             render_mode: str | None = None) -> gym.Env:
+    """A LunarLander-v3 environment (discrete actions), optionally perturbed.
+
+    Seed it through ``env.reset(seed=...)``; :func:`lunarlab.rollout.run_episode`
+    does that for you.
+    """
+    p = Perturbation.from_any(perturbation)
+    env = gym.make(
+        ENV_ID,
+        render_mode=render_mode,
+        gravity=p.gravity,
+        enable_wind=p.wind_power > 0 or p.turbulence_power > 0,
+        wind_power=p.wind_power,
+        turbulence_power=p.turbulence_power,
+    )
+    if p.push > 0:
+        env = InitialPush(env, p.push)
+    return env
+
+
+# ---------------------------------------------------------------- reward parts
+
+REWARD_PARTS = ("distance", "speed", "tilt", "leg contact", "main engine", "side engines", "terminal")
+
+
+def _shaping_terms(obs: np.ndarray) -> np.ndarray:
+    """The four shaping potentials of LunarLander, per observation row."""
+    obs = np.asarray(obs, dtype=np.float64)
+    return np.stack([
+        -100 * np.hypot(obs[:, 0], obs[:, 1]),
+        -100 * np.hypot(obs[:, 2], obs[:, 3]),
+        -100 * np.abs(obs[:, 4]),
+        10 * obs[:, 6] + 10 * obs[:, 7],
+    ], axis=1)
+
+
+def reward_parts(observations: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
+                 terminated: bool) -> dict[str, np.ndarray]:
+    """Split an episode's rewards into LunarLander's parts, step by step.
+
+    ``observations`` has one more row than ``actions`` (it includes the final
+    observation). Every non-final step's reward is the change in shaping
+    potential (distance to the pad, speed, tilt, legs on the ground) minus
+    fuel (0.3 for the main engine, 0.03 for a side engine); a terminal step's
+    reward is +100 (came to rest) or -100 (crashed or flew off), replacing the
+    rest. The parts are recomputed from the observations, so their sum matches
+    the environment's reward up to float32 rounding.
+    """
+    observations, actions = np.asarray(observations), np.asarray(actions)
+    rewards = np.asarray(rewards, dtype=np.float64)
+    n = len(actions)
+    if observations.shape != (n + 1, OBS_DIM) or rewards.shape != (n,):
+        raise ValueError(
+            f"need observations of shape ({n + 1}, {OBS_DIM}) and rewards of shape ({n},) "
+            f"for {n} actions; got {observations.shape} and {rewards.shape}"
+        )
+    deltas = np.diff(_shaping_terms(observations), axis=0)
+    parts = {name: deltas[:, i] for i, name in enumerate(REWARD_PARTS[:4])}
+    parts["main engine"] = -0.30 * (actions == 2)
+    parts["side engines"] = -0.03 * np.isin(actions, (1, 3))
+    parts["terminal"] = np.zeros(n)
+    if terminated and n:
+        for name in REWARD_PARTS[:6]:
+            parts[name] = parts[name].astype(np.float64)
+            parts[name][-1] = 0.0
+        parts["terminal"][-1] = rewards[-1]
+    return parts

@@ -1,0 +1,165 @@
+"""The checks behind the exercise cells.
+
+Each exercise gives the student a stub whose body raises NotImplementedError.
+A check calls the student's function on a few inputs and compares it with the
+reference. Three verdicts:
+
+* not attempted (the stub still raises NotImplementedError): reported, and the
+  notebook goes on, so a student edition runs to the end;
+* wrong: :class:`ExerciseFailed` (an AssertionError) naming the input, the
+  expected and the actual value;
+* right: a one-line confirmation.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+
+class ExerciseFailed(AssertionError):
+    """A student's answer disagreed with the reference."""
+
+
+class Verdict:
+    """What a check concluded: ``passed`` is True (right) or False (not attempted).
+
+    It shows as its message, so a check cell's output is one readable line.
+    """
+
+    def __init__(self, passed: bool, message: str):
+        self.passed, self.message = passed, message
+
+    def __bool__(self) -> bool:
+        return self.passed
+
+    def __repr__(self) -> str:
+        return self.message
+
+
+def _close(expected: Any, actual: Any, atol: float) -> bool:
+    try:
+        e, a = np.asarray(expected, dtype=float), np.asarray(actual, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return e.shape == a.shape and bool(np.allclose(e, a, atol=atol, rtol=1e-6))
+
+
+def run_check(name: str, student: Callable, cases: Iterable[tuple[tuple, Any]],
+              atol: float = 1e-6, compare: Callable[[Any, Any], bool] | None = None) -> Verdict:
+    """Call ``student(*args)`` for each ``(args, expected)`` case.
+
+    Returns a true :class:`Verdict` when every case matches and a false one when
+    the exercise is not attempted yet; raises :class:`ExerciseFailed` on the
+    first wrong case.
+    """
+    compare = compare or (lambda e, a: _close(e, a, atol))
+    for args, expected in cases:
+        try:
+            actual = student(*args)
+        except NotImplementedError:
+            return Verdict(False, f"[{name}] not attempted yet: fill in the function above "
+                                  "and run this cell again.")
+        if not compare(expected, actual):
+            shown = ", ".join(_short(a) for a in args)
+            raise ExerciseFailed(
+                f"[{name}] wrong answer\n  input:    ({shown})\n  expected: {_short(expected)}\n"
+                f"  actual:   {_short(actual)}"
+            )
+    return Verdict(True, f"[{name}] correct: all checks passed.")
+
+
+def _short(value: Any, limit: int = 200) -> str:
+    if isinstance(value, np.ndarray):
+        text = np.array2string(value, precision=4, threshold=12)
+    elif callable(value):
+        text = getattr(value, "__name__", "a function")
+    else:
+        text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+# ------------------------------------------------------------ chapter 1
+
+def reference_discounted_return(rewards: Sequence[float], gamma: float) -> float:
+    return float(sum(gamma ** t * r for t, r in enumerate(rewards)))
+
+
+def check_discounted_return(student: Callable[[Sequence[float], float], float]) -> Verdict:
+    """Exercise 1: G = sum_t gamma^t r_t, with t counted from 0."""
+    cases = [
+        (([1.0, 1.0, 1.0], 0.5), 1.75),
+        (([5.0], 0.9), 5.0),
+        (([], 0.99), 0.0),
+        (([0.0, 0.0, 10.0], 0.9), 8.1),
+        (([1.0, -2.0, 3.0, -4.0], 1.0), -2.0),
+        (([3.0, 2.0, 1.0], 0.0), 3.0),
+    ]
+    return run_check("discounted return", student, [((list(r), g), e) for (r, g), e in cases])
+
+
+# ------------------------------------------------------------ chapter 3
+
+def reference_double_dqn_target(rewards, next_q_online, next_q_target, dones, gamma):
+    """y = r + gamma * (1 - done) * Q_target(s', argmax_a Q_online(s', a))."""
+    import torch
+
+    best = next_q_online.argmax(dim=1, keepdim=True)
+    return rewards + gamma * (1.0 - dones) * next_q_target.gather(1, best).squeeze(1)
+
+
+def check_double_dqn_target(student: Callable) -> bool:
+    """Exercise 3: the Double DQN target on torch tensors.
+
+    The cases are built so that the vanilla DQN target (max over the target
+    network) and a target that bootstraps through terminal states both fail.
+    """
+    import torch
+
+    def t(x):
+        return torch.tensor(x, dtype=torch.float32)
+
+    raw = [
+        # online and target nets disagree on the best next action
+        ([1.0, -0.5, 2.0], [[1.0, 3.0], [0.0, -1.0], [5.0, 4.0]],
+         [[10.0, 2.0], [1.0, 7.0], [0.5, 6.0]], [0.0, 0.0, 0.0], 0.9),
+        # terminal transitions: no bootstrap
+        ([100.0, -100.0, 0.3], [[2.0, 1.0, 0.0], [0.0, 0.0, 9.0], [1.0, 4.0, 2.0]],
+         [[8.0, 9.0, 1.0], [3.0, 5.0, 2.0], [6.0, 3.0, 7.0]], [1.0, 1.0, 0.0], 0.99),
+        # a discount of 0 keeps only the reward; a per-sample discount (n-step returns)
+        ([0.5, 1.5], [[0.0, 1.0], [1.0, 0.0]], [[4.0, 2.0], [3.0, 8.0]], [0.0, 0.0], 0.0),
+        ([1.0, 2.0], [[0.0, 1.0], [1.0, 0.0]], [[4.0, 2.0], [3.0, 8.0]], [0.0, 1.0], [0.5, 0.25]),
+    ]
+    cases = []
+    for r, qo, qt, d, g in raw:
+        g = t(g) if isinstance(g, list) else g
+        args = (t(r), t(qo), t(qt), t(d), g)
+        cases.append((args, reference_double_dqn_target(*args).numpy()))
+    return run_check("Double DQN target", student, cases, atol=1e-4)
+
+
+# ------------------------------------------------------------ chapter 2
+
+def check_aggregate(student: Callable) -> Verdict:
+    """Exercise 2: DAgger's aggregation step on the toy road."""
+    from .road import aggregate
+
+    S_agg = np.array([[0.0, 0.1], [0.1, 0.2]])
+    a_agg = np.array([0.05, -0.02])
+    S_new = np.array([[0.2, 0.9], [0.3, -0.4], [0.4, 0.0]])
+    a_learner = np.array([0.15, 0.15, -0.15])
+
+    def label(S):
+        return np.clip(-0.5 * np.asarray(S)[:, 1], -0.15, 0.15)
+
+    def same(expected, actual):
+        try:
+            (S_e, a_e), (S_a, a_a) = expected, actual
+        except (TypeError, ValueError):
+            return False
+        return _close(S_e, S_a, 1e-9) and _close(a_e, a_a, 1e-9)
+
+    cases = [((S_agg, a_agg, S_new, a_learner, label), aggregate(S_agg, a_agg, S_new, a_learner, label)),
+             ((S_agg[:0], a_agg[:0], S_new, a_learner, label), aggregate(S_agg[:0], a_agg[:0], S_new, a_learner, label))]
+    return run_check("DAgger aggregation", student, cases, compare=same)

@@ -1,0 +1,215 @@
+"""One function per figure, one style for all of them.
+
+Every function draws into a new figure and returns it, so a chapter cell is a
+single call. Colors follow one palette across the book: each agent keeps its
+color from chapter to chapter.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import matplotlib.pyplot as plt
+import numpy as np
+import seaborn as sns
+
+AGENT_COLORS = {
+    "expert": "#4c4c4c",
+    "heuristic": "#8172b3",
+    "random": "#c44e52",
+    "BC": "#55a868",
+    "DAgger": "#dd8452",
+    "DQN expert": "#4c72b0",
+    "self-play": "#937860",
+    "MCTS": "#da8bc3",
+}
+
+
+def set_style() -> None:
+    """The book's plotting style (call once per chapter)."""
+    sns.set_theme(context="notebook", style="whitegrid", palette="deep")
+    plt.rcParams.update({"figure.dpi": 100, "savefig.dpi": 100, "figure.figsize": (7.5, 4.2),
+                         "axes.titleweight": "bold"})
+
+
+def color(name: str) -> str:
+    return AGENT_COLORS.get(name, "#333333")
+
+
+def data_gap(hours: Mapping[str, float], highlight: Sequence[str] = ()) -> plt.Figure:
+    """Hours of experience per corpus, log scale, as a lollipop chart."""
+    names = sorted(hours, key=hours.get)
+    values = np.array([hours[n] for n in names])
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    colors = ["#c44e52" if n in highlight else "#4c72b0" for n in names]
+    ax.hlines(range(len(names)), 1, values, color=colors, lw=2.5)
+    ax.scatter(values, range(len(names)), color=colors, s=70, zorder=3)
+    for i, v in enumerate(values):
+        ax.annotate(f"{v:,.0f} h", (v, i), xytext=(8, 0), textcoords="offset points", va="center")
+    ax.set_xscale("log")
+    ax.set_xlim(1e3, values.max() * 30)
+    ax.set_yticks(range(len(names)), names)
+    ax.set_xlabel("hours of experience (log scale)")
+    ax.set_title("The data gap")
+    fig.tight_layout()
+    return fig
+
+
+def reward_parts(totals: Mapping[str, Mapping[str, float]]) -> plt.Figure:
+    """Mean reward per episode split into its parts, one group of bars per policy."""
+    policies = list(totals)
+    parts = list(next(iter(totals.values())))
+    fig, ax = plt.subplots(figsize=(8, 4))
+    width = 0.8 / len(policies)
+    x = np.arange(len(parts))
+    for i, p in enumerate(policies):
+        ax.bar(x + (i - (len(policies) - 1) / 2) * width, [totals[p][k] for k in parts], width,
+               label=p, color=color(p))
+    ax.axhline(0, color="black", lw=0.8)
+    ax.set_xticks(x, parts, rotation=20)
+    ax.set_ylabel("mean reward per episode")
+    ax.set_title("Where LunarLander's reward comes from")
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def episode_trace(parts: Mapping[str, np.ndarray], title: str) -> plt.Figure:
+    """Cumulative reward parts over one episode's steps."""
+    fig, ax = plt.subplots(figsize=(7.5, 3.8))
+    for name, values in parts.items():
+        ax.plot(np.cumsum(values), label=name)
+    ax.plot(np.cumsum(sum(parts.values())), color="black", lw=2.5, label="total")
+    ax.set_xlabel("step")
+    ax.set_ylabel("cumulative reward")
+    ax.set_title(title)
+    ax.legend(ncol=2, fontsize="small")
+    fig.tight_layout()
+    return fig
+
+
+def road_experiment(result, shown: int = 8) -> plt.Figure:
+    """Left: rollouts on the road, first exits marked. Right: cumulative off-road share."""
+    from .road import Road
+
+    road = Road(result.config)
+    c = result.config
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [1.6, 1]})
+    xs = np.linspace(0, c.horizon * c.dx, 400)
+    mid = road.centerline(xs)
+    ax.fill_between(xs, mid - c.half_width, mid + c.half_width, color="#76b7b2", alpha=0.25, label="road")
+    ax.plot(xs, mid, color="#76b7b2", lw=1)
+    for name, style in (("BC", "-"), ("DAgger", "--")):
+        states = result.states[name][:shown]
+        exits = road.first_exits(result.deviations[name][:shown])
+        for k, traj in enumerate(states):
+            ax.plot(traj[:, 0], traj[:, 1], style, color=color(name), lw=1.2, alpha=0.85,
+                    label=name if k == 0 else None)
+            if exits[k] >= 0:
+                t = exits[k]
+                ax.plot(traj[t, 0] + c.dx, traj[t, 1], "x", color="#c44e52", ms=9, mew=2,
+                        label="first exit" if name == "BC" and k == int(np.argmax(exits >= 0)) else None)
+    ax.set_xlabel("x (forward)")
+    ax.set_ylabel("y (lateral)")
+    ax.set_title(f"{shown} rollouts each")
+    ax.legend(loc="lower left", fontsize="small", ncol=4)
+    steps = np.arange(1, c.horizon + 1)
+    for name, style in (("BC", "-"), ("DAgger", "--"), ("expert", ":")):
+        bx.plot(steps, result.off_road(name), style, color=color(name), lw=2.2, label=name)
+    bx.set_xlabel("step")
+    bx.set_ylabel("rollouts off the road so far (%)")
+    bx.set_ylim(-3, 103)
+    bx.set_title(f"{c.test_episodes} rollouts per policy")
+    bx.legend()
+    fig.tight_layout()
+    return fig
+
+
+def horizon_sweep(horizons: Sequence[int], costs: Mapping[str, np.ndarray],
+                  bound: np.ndarray | None = None) -> plt.Figure:
+    """Measured cost (steps off the road) against horizon T, log-log, with the bound."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    horizons = np.asarray(horizons)
+    for name, values in costs.items():
+        values = np.asarray(values)
+        mean = values.mean(axis=1)
+        ax.errorbar(horizons, np.maximum(mean, 1e-2), yerr=values.std(axis=1), marker="o",
+                    capsize=3, color=color(name), label=f"{name} (measured)")
+    if bound is not None:
+        ax.plot(horizons, bound, "k--", label=r"bound $\varepsilon\,T(T+1)/2$")
+    ref = costs["BC"].mean(axis=1)[-1] * (horizons / horizons[-1])
+    ax.plot(horizons, ref, ":", color="gray", label="linear growth (reference)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("horizon T (steps)")
+    ax.set_ylabel("steps off the road per rollout")
+    ax.set_title("Cost against horizon")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    return fig
+
+
+# ------------------------------------------------------------ chapter 3: the DQN expert
+
+def dqn_training_curve(history: Mapping, window: int = 50, solved: float = 200.0) -> plt.Figure:
+    """Episode returns over env steps (raw and a moving mean), with the validation scores."""
+    steps = np.asarray(history["episode_end_steps"], dtype=float)
+    returns = np.asarray(history["episode_returns"], dtype=float)
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    ax.scatter(steps, returns, s=3, alpha=0.15, color="#8c8c8c", label="episode return")
+    if len(returns) >= window:
+        smooth = np.convolve(returns, np.ones(window) / window, mode="valid")
+        ax.plot(steps[window - 1:], smooth, color=color("DQN expert"), lw=2,
+                label=f"mean of the last {window} episodes")
+    if history.get("val_steps"):
+        vs, vm, vsd = (np.asarray(history[k], dtype=float) for k in ("val_steps", "val_mean", "val_std"))
+        ax.errorbar(vs, vm, yerr=vsd, fmt="o", color="#dd8452", ms=5, capsize=3,
+                    label="validation (greedy, mean $\\pm$ std)")
+        if "best_step" in history:
+            ax.axvline(history["best_step"], color="#dd8452", ls=":", lw=1.5, label="kept checkpoint")
+    ax.axhline(solved, color="black", ls="--", lw=1, label=f"solved ({solved:.0f})")
+    ax.set_ylim(max(-400, np.percentile(returns, 1) - 20), 330)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("return")
+    ax.set_title("Learning to land")
+    ax.legend(loc="lower right", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def action_histogram(counts: Mapping[str, Sequence[float]], action_names: Sequence[str]) -> plt.Figure:
+    """Share of each action, one group of bars per policy (``counts[policy][action]``)."""
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    policies = list(counts)
+    width = 0.8 / len(policies)
+    x = np.arange(len(action_names))
+    for i, p in enumerate(policies):
+        share = np.asarray(counts[p], dtype=float)
+        share = share / share.sum()
+        ax.bar(x + (i - (len(policies) - 1) / 2) * width, share, width, label=p, color=color(p))
+    ax.set_xticks(x, action_names)
+    ax.set_ylabel("share of steps")
+    ax.set_title("Which engines the policy fires")
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def return_distribution(result, solved: float = 200.0) -> plt.Figure:
+    """Histogram of evaluation returns, colored by outcome (landed, crashed, hovered)."""
+    palette = {"landed": "#55a868", "crashed": "#c44e52", "hovered": "#dd8452"}
+    fig, ax = plt.subplots(figsize=(7.5, 3.8))
+    returns = np.asarray(result.returns, dtype=float)
+    outcomes = np.asarray(result.outcomes)
+    bins = np.linspace(min(returns.min(), 0) - 10, max(returns.max(), 300) + 10, 40)
+    ax.hist([returns[outcomes == o] for o in palette], bins=bins, stacked=True,
+            color=list(palette.values()),
+            label=[f"{o} ({int((outcomes == o).sum())})" for o in palette])
+    ax.axvline(result.mean, color="black", lw=1.5, label=f"mean {result.mean:.0f}")
+    ax.axvline(solved, color="black", ls="--", lw=1, label=f"solved ({solved:.0f})")
+    ax.set_xlabel("return")
+    ax.set_ylabel("episodes")
+    ax.set_title(f"{result.name} on {result.n} held-out seeds")
+    ax.legend(fontsize=9)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,72 @@
+"""The book's structure and its student edition."""
+
+import re
+from pathlib import Path
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+from lunarlab import book
+
+ROOT = book.ROOT
+
+
+def test_every_chapter_is_in_the_toc_and_every_toc_entry_exists():
+    executable = {p.resolve() for p in (ROOT / "book").glob("*.md") if book.is_notebook(p)}
+    listed = {p.resolve() for p in book.chapters()}
+    missing = sorted(str(p.relative_to(ROOT)) for p in executable - listed)
+    assert not missing, f"executable chapters missing from _toc.yml (nbval would skip them): {missing}"
+    for entry in book.toc_files():
+        assert (ROOT / f"{entry}.md").exists(), f"_toc.yml lists {entry} but the file does not exist"
+    assert len(listed) >= 4
+
+
+def _solution_code(text):
+    """The code cells inside gated solution blocks, as source strings."""
+    blocks = re.findall(r"\{solution-start\}.*?\{solution-end\}", text, re.S)
+    return [c.strip() for b in blocks for c in re.findall(r"```\{code-cell\}[^\n]*\n(.*?)```", b, re.S)]
+
+
+def test_exercise_chapters_have_stub_solution_and_check():
+    with_exercises = [p for p in book.chapters() if "{exercise}" in p.read_text()]
+    assert len(with_exercises) >= 2
+    for path in with_exercises:
+        text = path.read_text()
+        assert _solution_code(text), f"{path.name}: an exercise without a gated solution"
+        assert "raise NotImplementedError" in text and "check_" in text, path.name
+
+
+@pytest.fixture(scope="module")
+def student_edition(tmp_path_factory):
+    out = tmp_path_factory.mktemp("student")
+    return {p.stem: p for p in book.write_notebooks(out, student=True)}
+
+
+def test_student_edition_has_no_solution_code(student_edition):
+    assert set(student_edition) == {p.stem for p in book.chapters()}
+    for path in book.chapters():
+        nb = nbformat.read(student_edition[path.stem], as_version=4)
+        sources = "\n".join(c.source for c in nb.cells)
+        assert "solution-start" not in sources and "solution-end" not in sources, path.name
+        for code in _solution_code(path.read_text()):
+            body = "\n".join(code.splitlines()[1:])  # the def line is the stub's too
+            assert body.strip() and body not in sources, f"{path.name}: solution code leaked"
+
+
+def test_strip_solutions_removes_only_the_gated_block():
+    text = ("intro\n\n````{solution-start} ex\n:class: dropdown\n````\n\nsecret\n\n```{code-cell} ipython3\n"
+            "x = 42\n```\n\n````{solution-end}\n````\n\noutro\n")
+    assert book.strip_solutions(text) == "intro\n\n\noutro\n"
+
+
+def test_student_edition_runs_to_the_end_and_reports_unattempted(student_edition):
+    for path in book.chapters():
+        if "{exercise}" not in path.read_text():
+            continue
+        nb = nbformat.read(student_edition[path.stem], as_version=4)
+        NotebookClient(nb, timeout=1800, kernel_name="python3", resources={"metadata": {"path": str(ROOT / "book")}}).execute()
+        outputs = "".join(str(o.get("text", "")) + str(o.get("data", {}).get("text/plain", ""))
+                          for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+        assert "not attempted yet" in outputs, f"{path.name}: unattempted exercise not reported"
+        assert "correct: all checks passed" not in outputs, path.name

@@ -56,6 +56,15 @@ def cache_key(name: str, config: Any, code: Iterable[ModuleType | Callable] = ()
     return h.hexdigest()[:16]
 
 
+def fingerprint(module: torch.nn.Module) -> str:
+    """A hash of a network's parameters: part of the key of anything trained from it."""
+    h = hashlib.sha256()
+    for name, tensor in sorted(module.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
 def _default_code() -> list[ModuleType]:
     from . import envs, nets, rollout
 

@@ -23,6 +23,7 @@ class EvalResult:
     returns: np.ndarray
     outcomes: tuple[str, ...]
     lengths: np.ndarray
+    episodes: tuple[Episode, ...] = dataclasses.field(default=(), repr=False)
 
     @property
     def n(self) -> int:
@@ -54,6 +55,14 @@ class EvalResult:
     def hovered(self) -> int:
         return self.count("hovered")
 
+    def action_counts(self) -> np.ndarray:
+        """How often each action was taken, over all evaluation episodes."""
+        from .envs import N_ACTIONS
+
+        if not self.episodes:
+            raise ValueError("this result keeps no episodes to count actions in")
+        return np.bincount(np.concatenate([e.actions for e in self.episodes]), minlength=N_ACTIONS)
+
     def row(self) -> dict:
         """One row of the reward table."""
         return {"agent": self.name, "episodes": self.n, "mean": round(self.mean, 2),
@@ -84,4 +93,5 @@ def from_episodes(episodes: Sequence[Episode], name: str = "agent") -> EvalResul
         returns=np.array([e.ret for e in episodes]),
         outcomes=tuple(e.outcome for e in episodes),
         lengths=np.array([len(e) for e in episodes]),
+        episodes=tuple(episodes),
     )

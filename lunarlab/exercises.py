@@ -163,3 +163,33 @@ def check_aggregate(student: Callable) -> Verdict:
     cases = [((S_agg, a_agg, S_new, a_learner, label), aggregate(S_agg, a_agg, S_new, a_learner, label)),
              ((S_agg[:0], a_agg[:0], S_new, a_learner, label), aggregate(S_agg[:0], a_agg[:0], S_new, a_learner, label))]
     return run_check("DAgger aggregation", student, cases, compare=same)
+
+
+# ------------------------------------------------------------ chapter 4: behavioral cloning
+
+def check_cloning_loss(student: Callable) -> Verdict:
+    """Exercise: the cloning loss, mean cross-entropy of logits against expert actions."""
+    import torch
+    import torch.nn.functional as F
+
+    g = torch.Generator().manual_seed(0)
+    cases = []
+    for n in (1, 5, 64):
+        logits = torch.randn(n, 4, generator=g) * 3
+        actions = torch.randint(0, 4, (n,), generator=g)
+        cases.append(((logits, actions), float(F.cross_entropy(logits, actions))))
+    as_float = lambda e, a: _close(e, float(a) if hasattr(a, "__float__") else a, 1e-5)
+    return run_check("cloning loss", student, cases, compare=as_float)
+
+
+# ------------------------------------------------------------ chapter 5: DAgger
+
+def check_disagreement_over_time(student: Callable) -> Verdict:
+    """Exercise: per-step disagreement among the episodes still running."""
+    from .imitation import disagreement_over_time
+
+    expert = [np.array([0, 1, 2, 2]), np.array([3, 3]), np.array([2, 2, 2, 0, 1, 1])]
+    learner = [np.array([0, 2, 2, 1]), np.array([3, 0]), np.array([1, 2, 2, 0, 1, 3])]
+    cases = [((expert, learner), disagreement_over_time(expert, learner)),
+             ((expert[:1], learner[:1]), disagreement_over_time(expert[:1], learner[:1]))]
+    return run_check("disagreement over time", student, cases)

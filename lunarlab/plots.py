@@ -213,3 +213,97 @@ def return_distribution(result, solved: float = 200.0) -> plt.Figure:
     ax.legend(fontsize=9)
     fig.tight_layout()
     return fig
+
+
+# ------------------------------------------------------------ chapters 4-5: imitation
+
+def loss_per_epoch(losses: Sequence[Sequence[float]], title: str = "Cross-entropy per epoch",
+                   labels: Sequence[str] | None = None) -> plt.Figure:
+    """Training loss per epoch; one segment per fit (DAgger round), laid end to end."""
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    palette = sns.color_palette("crest", len(losses))
+    start = 0
+    for i, curve in enumerate(losses):
+        epochs = np.arange(start, start + len(curve)) + 1
+        label = labels[i] if labels else None
+        ax.plot(epochs, curve, color=palette[i] if len(losses) > 1 else color("BC"), lw=1.8, label=label)
+        start += len(curve)
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch" if len(losses) == 1 else "epoch (rounds laid end to end)")
+    ax.set_ylabel("cross-entropy (log loss)")
+    ax.set_title(title)
+    if labels:
+        ax.legend(fontsize=8, ncol=min(len(losses), 3))
+    fig.tight_layout()
+    return fig
+
+
+def confusion(expert_actions: np.ndarray, student_actions: np.ndarray,
+              action_names: Sequence[str], title: str) -> plt.Figure:
+    """Where the student's actions agree with the expert's: row-normalised confusion matrix."""
+    k = len(action_names)
+    m = np.zeros((k, k))
+    np.add.at(m, (np.asarray(expert_actions), np.asarray(student_actions)), 1)
+    share = m / np.maximum(m.sum(axis=1, keepdims=True), 1)
+    fig, ax = plt.subplots(figsize=(5.6, 4.4))
+    sns.heatmap(share, annot=True, fmt=".0%", cmap="Blues", vmin=0, vmax=1, cbar=False,
+                xticklabels=action_names, yticklabels=action_names, ax=ax)
+    ax.set_xlabel("student's action")
+    ax.set_ylabel("expert's action")
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def per_round(values: Mapping[str, Sequence[float]], ylabel: str, title: str,
+              percent: bool = True) -> plt.Figure:
+    """One line per quantity across DAgger rounds (round 0 is behavioral cloning)."""
+    fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    for name, v in values.items():
+        v = np.asarray(v, dtype=float) * (100 if percent else 1)
+        ax.plot(np.arange(len(v)), v, marker="o", lw=2, label=name)
+    ax.set_xlabel("DAgger round (0 = behavioral cloning)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def over_episode_time(curves: Mapping[str, Mapping[str, np.ndarray]]) -> plt.Figure:
+    """Left: disagreement with the expert against time in the episode.
+    Right: share of episodes that have crashed by each time."""
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4))
+    for name, c in curves.items():
+        ax.plot(np.asarray(c["disagreement"]) * 100, color=color(name), lw=1.8, label=name)
+        bx.plot(np.asarray(c["failed"]) * 100, color=color(name), lw=2.2, label=name)
+    ax.set_xlabel("step within the episode")
+    ax.set_ylabel("actions unlike the expert's (%)")
+    ax.set_title("Disagreement, among episodes still running")
+    bx.set_xlabel("step within the episode")
+    bx.set_ylabel("episodes crashed so far (%)")
+    bx.set_title("Failures accumulate")
+    for a in (ax, bx):
+        a.legend()
+    fig.tight_layout()
+    return fig
+
+
+def sample_efficiency(n_episodes: Sequence[int], returns: Mapping[str, np.ndarray],
+                      expert_mean: float | None = None) -> plt.Figure:
+    """Mean evaluation return against expert-labelled episodes; band = min..max over seeds."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for name, r in returns.items():
+        r = np.asarray(r, dtype=float)
+        ax.plot(n_episodes, r.mean(axis=1), marker="o", lw=2, color=color(name), label=f"{name} (mean)")
+        ax.fill_between(n_episodes, r.min(axis=1), r.max(axis=1), color=color(name), alpha=0.18)
+    if expert_mean is not None:
+        ax.axhline(expert_mean, color=color("expert"), ls="--", lw=1.2, label="expert")
+    ax.set_xscale("log")
+    ax.set_xticks(n_episodes, [str(n) for n in n_episodes])
+    ax.set_xlabel("expert-labelled episodes")
+    ax.set_ylabel("mean return, 100 held-out seeds")
+    ax.set_title("Return against expert labels")
+    ax.legend(fontsize=9)
+    fig.tight_layout()
+    return fig

@@ -70,3 +70,14 @@ def test_student_edition_runs_to_the_end_and_reports_unattempted(student_edition
                           for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
         assert "not attempted yet" in outputs, f"{path.name}: unattempted exercise not reported"
         assert "correct: all checks passed" not in outputs, path.name
+
+
+def test_full_edition_notebooks_are_valid_and_complete(tmp_path):
+    written = book.write_notebooks(tmp_path)
+    assert [p.stem for p in written] == [p.stem for p in book.chapters()]
+    for path in written:
+        nb = nbformat.read(path, as_version=4)
+        nbformat.validate(nb)
+        assert nb.metadata.kernelspec.name == "python3"
+        source = (ROOT / "book" / f"{path.stem}.md").read_text()
+        assert source.count("```{code-cell}") == sum(c.cell_type == "code" for c in nb.cells)

@@ -41,3 +41,41 @@ def test_aggregate_check():
     for name, fn in wrong.items():
         with pytest.raises(ExerciseFailed, match="expected"):
             exercises.check_aggregate(fn)
+
+
+def test_cloning_loss_check():
+    import torch
+    import torch.nn.functional as F
+
+    assert exercises.check_cloning_loss(lambda logits, a: F.cross_entropy(logits, a))
+    assert not exercises.check_cloning_loss(stub)
+    wrong = {
+        "summed, not averaged": lambda z, a: F.cross_entropy(z, a, reduction="sum"),
+        "probabilities, not log": lambda z, a: -torch.softmax(z, 1)[torch.arange(len(a)), a].mean(),
+        "softmax over the batch": lambda z, a: -torch.log_softmax(z, 0)[torch.arange(len(a)), a].mean(),
+        "squared error on one-hot": lambda z, a: ((torch.softmax(z, 1) - F.one_hot(a, 4)) ** 2).mean(),
+    }
+    for name, fn in wrong.items():
+        with pytest.raises(ExerciseFailed, match="expected"):
+            exercises.check_cloning_loss(fn)
+
+
+def test_disagreement_over_time_check():
+    from lunarlab.imitation import disagreement_over_time
+
+    assert exercises.check_disagreement_over_time(disagreement_over_time)
+    assert not exercises.check_disagreement_over_time(stub)
+
+    def over_all_episodes(expert, student):
+        horizon = max(len(s) for s in student)
+        differ = np.zeros(horizon)
+        for e, s in zip(expert, student):
+            differ[:len(s)] += np.asarray(e) != np.asarray(s)
+        return differ / len(student)
+
+    def agreement_instead(expert, student):
+        return 1 - disagreement_over_time(expert, student)
+
+    for fn in (over_all_episodes, agreement_instead):
+        with pytest.raises(ExerciseFailed, match="expected"):
+            exercises.check_disagreement_over_time(fn)

@@ -1,0 +1,297 @@
+"""Learning from an expert: demonstrations, behavioral cloning, DAgger.
+
+Read top to bottom:
+
+1. :class:`Demonstrations` holds labelled states: observations, the expert's
+   action for each, the expert's action scores, and the returns of the
+   episodes they came from.
+2. :func:`demonstrations` records the expert's own episodes on training seeds.
+3. :func:`fit` trains a student network by cross-entropy on the expert's
+   actions, one history entry per epoch.
+4. :func:`behavioral_cloning` is ``fit`` on the expert's demonstrations.
+5. :func:`dagger` starts from behavioral cloning, then repeats: roll out the
+   student, label the states *it* visited with the expert, aggregate, refit.
+
+The expert is any agent (a torch module or a function from observations to
+action scores); the student is a :class:`lunarlab.nets.PolicyNet` whose
+outputs are logits. Seeds come from :class:`ImitationConfig` and are training
+seeds only: demonstrations from ``seed_offset`` up, DAgger's rollouts after them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .envs import check_training_seed, training_seeds
+from .nets import PolicyNet
+from .rollout import Agent, greedy_actions, run_episodes, scores_of
+
+
+@dataclasses.dataclass(frozen=True)
+class ImitationConfig:
+    demo_episodes: int = 20        # expert episodes for behavioral cloning
+    updates: int = 4000            # gradient steps of the first fit (whole epochs, rounded up)
+    round_updates: int = 1500      # gradient steps of each DAgger refit (warm-started)
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    hidden: tuple[int, ...] = (128, 128)
+    dagger_iterations: int = 5     # rounds of roll out, label, aggregate, refit
+    dagger_episodes: int = 5       # student episodes labelled per round
+    holdout_episodes: int = 5      # expert episodes kept aside to measure action matching
+    seed: int = 0                  # torch seed for initialisation and minibatches
+    seed_offset: int = 50_000      # first training seed used for episodes
+
+    def __post_init__(self):
+        positive = ("demo_episodes", "updates", "round_updates", "batch_size", "dagger_episodes",
+                    "holdout_episodes")
+        for name in positive:
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.dagger_iterations < 0:
+            raise ValueError(f"dagger_iterations must be >= 0, got {self.dagger_iterations}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be positive, got {self.lr}")
+        check_training_seed(self.seed_offset)
+        check_training_seed(self.seed_offset + self.seeds_needed - 1)
+
+    @property
+    def seeds_needed(self) -> int:
+        return self.holdout_episodes + self.demo_episodes + self.dagger_iterations * self.dagger_episodes
+
+    def seeds(self, part: str) -> list[int]:
+        """Disjoint training seeds for 'holdout', 'demo' and 'dagger' episodes."""
+        sizes = {"holdout": self.holdout_episodes, "demo": self.demo_episodes,
+                 "dagger": self.dagger_iterations * self.dagger_episodes}
+        start = self.seed_offset
+        for name, n in sizes.items():
+            if name == part:
+                return training_seeds(n, start)
+            start += n
+        raise ValueError(f"unknown seed part {part!r}: one of {list(sizes)}")
+
+
+@dataclasses.dataclass
+class Demonstrations:
+    observations: np.ndarray   # (n, 8) float32
+    actions: np.ndarray        # (n,) the expert's greedy action in each state
+    scores: np.ndarray         # (n, 4) the expert's action scores
+    returns: np.ndarray        # return of each episode the states came from
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def __add__(self, other: "Demonstrations") -> "Demonstrations":
+        return Demonstrations(*(np.concatenate([a, b]) for a, b in zip(self.astuple(), other.astuple())))
+
+    def astuple(self):
+        return self.observations, self.actions, self.scores, self.returns
+
+
+def label(expert: Agent, observations: np.ndarray, returns: Sequence[float] = ()) -> Demonstrations:
+    """The expert's labels (greedy action and scores) for the given states."""
+    obs = np.asarray(observations, dtype=np.float32)
+    scores = scores_of(expert, obs).astype(np.float32)
+    return Demonstrations(obs, scores.argmax(axis=1), scores, np.asarray(returns, dtype=np.float64))
+
+
+def visited_states(episodes) -> np.ndarray:
+    """Every state in which an action was taken (the final observation is dropped)."""
+    return np.concatenate([e.observations[:-1] for e in episodes])
+
+
+def demonstrations(expert: Agent, seeds: Sequence[int]) -> Demonstrations:
+    """The expert's own episodes on ``seeds`` (training seeds), labelled by the expert."""
+    episodes = run_episodes(expert, [check_training_seed(s) for s in seeds])
+    return label(expert, visited_states(episodes), [e.ret for e in episodes])
+
+
+def accuracy(student: Agent, data: Demonstrations) -> float:
+    """Share of states where the student's greedy action is the expert's."""
+    return float((greedy_actions(student, data.observations) == data.actions).mean())
+
+
+def fit(student: PolicyNet, data: Demonstrations, config: ImitationConfig,
+        generator: torch.Generator, updates: int) -> list[float]:
+    """Cross-entropy training of ``student`` on the expert's actions, for about
+    ``updates`` gradient steps in whole epochs; returns the mean loss of each epoch."""
+    obs = torch.from_numpy(data.observations)
+    actions = torch.from_numpy(data.actions).long()
+    opt = torch.optim.Adam(student.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    batches_per_epoch = -(-len(obs) // config.batch_size)
+    losses = []
+    student.train()
+    for _ in range(-(-updates // batches_per_epoch)):
+        order = torch.randperm(len(obs), generator=generator)
+        total = 0.0
+        for start in range(0, len(obs), config.batch_size):
+            idx = order[start:start + config.batch_size]
+            loss = F.cross_entropy(student(obs[idx]), actions[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        losses.append(total / len(obs))
+    student.eval()
+    return losses
+
+
+def _new_student(config: ImitationConfig) -> tuple[PolicyNet, torch.Generator]:
+    torch.manual_seed(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    return PolicyNet(config.hidden), generator
+
+
+def behavioral_cloning(expert: Agent, config: ImitationConfig = ImitationConfig()) -> dict:
+    """Clone ``expert`` from ``config.demo_episodes`` demonstrations.
+
+    Returns an artifact: the student's state dict and a history with the loss
+    per epoch, the action-matching accuracy on held-out expert states, and the
+    dataset size.
+    """
+    holdout = demonstrations(expert, config.seeds("holdout"))
+    data = demonstrations(expert, config.seeds("demo"))
+    student, generator = _new_student(config)
+    losses = fit(student, data, config, generator, config.updates)
+    return {"state_dict": student.state_dict(),
+            "history": {"loss": losses, "accuracy": accuracy(student, holdout),
+                        "states": len(data), "labelled_episodes": config.demo_episodes,
+                        "demo_return_mean": float(data.returns.mean())}}
+
+
+def dagger(expert: Agent, config: ImitationConfig = ImitationConfig(),
+           aggregate: Callable[[Demonstrations, Demonstrations], Demonstrations] = Demonstrations.__add__) -> dict:
+    """DAgger: behavioral cloning, then ``dagger_iterations`` rounds of
+    roll out the student, label its states with the expert, aggregate, refit.
+
+    Each refit continues training the current student on the aggregated data
+    (``round_updates`` gradient steps), so the loss curve shows each round's new
+    states arriving.
+    History: per round (round 0 is the BC start) the loss per epoch, the
+    action-matching accuracy on held-out expert states, the share of the
+    student's own actions the expert disagreed with, the student's mean return
+    on its rollouts, and the dataset size.
+    """
+    holdout = demonstrations(expert, config.seeds("holdout"))
+    data = demonstrations(expert, config.seeds("demo"))
+    rollout_seeds = config.seeds("dagger")
+    student, generator = _new_student(config)
+    history = {"loss": [fit(student, data, config, generator, config.updates)],
+               "accuracy": [accuracy(student, holdout)],
+               "disagreement": [], "rollout_return": [], "states": [len(data)]}
+    for i in range(config.dagger_iterations):
+        seeds = rollout_seeds[i * config.dagger_episodes:(i + 1) * config.dagger_episodes]
+        episodes = run_episodes(student, seeds)                  # the student's own states
+        new = label(expert, visited_states(episodes), [e.ret for e in episodes])   # expert labels
+        history["disagreement"].append(float((new.actions != np.concatenate([e.actions for e in episodes])).mean()))
+        history["rollout_return"].append(float(new.returns.mean()))
+        data = aggregate(data, new)                              # aggregate
+        history["loss"].append(fit(student, data, config, generator, config.round_updates))  # refit
+        history["accuracy"].append(accuracy(student, holdout))
+        history["states"].append(len(data))
+    history["labelled_episodes"] = config.demo_episodes + config.dagger_iterations * config.dagger_episodes
+    return {"state_dict": student.state_dict(), "history": history}
+
+
+def load_student(artifact: dict, config: ImitationConfig) -> PolicyNet:
+    net = PolicyNet(config.hidden)
+    net.load_state_dict(artifact["state_dict"])
+    return net.eval()
+
+
+METHODS = {"BC": behavioral_cloning, "DAgger": dagger}
+
+
+def train_student(method: str, expert: torch.nn.Module,
+                  config: ImitationConfig = ImitationConfig()) -> tuple[PolicyNet, dict]:
+    """``method`` ('BC' or 'DAgger') from ``expert``, through the artifact cache.
+
+    The cache key holds the config, this module's source and a fingerprint of
+    the expert's weights, so a retrained expert retrains its students.
+    """
+    import lunarlab.imitation as this_module
+    from .artifacts import cached, fingerprint
+
+    if method not in METHODS:
+        raise ValueError(f"unknown imitation method {method!r}: one of {list(METHODS)}")
+    key = {"config": dataclasses.asdict(config), "expert": fingerprint(expert)}
+    artifact = cached(f"student-{method.lower()}", key, lambda _: METHODS[method](expert, config),
+                      code=[this_module])
+    return load_student(artifact, config), artifact["history"]
+
+
+# ------------------------------------------------------------ measurements
+
+def disagreement_over_time(expert_actions: Sequence[np.ndarray], student_actions: Sequence[np.ndarray]) -> np.ndarray:
+    """Per step t, the share of episodes still running at t in which the student's
+    action differs from the expert's. One entry per step of the longest episode."""
+    horizon = max(len(a) for a in student_actions)
+    differ, running = np.zeros(horizon), np.zeros(horizon)
+    for e, s in zip(expert_actions, student_actions):
+        differ[:len(s)] += np.asarray(e) != np.asarray(s)
+        running[:len(s)] += 1
+    return differ / running
+
+
+def time_profile(student: Agent, expert: Agent, seeds: Sequence[int]) -> dict:
+    """Compounding error on LunarLander: run ``student`` and measure, step by step, how
+    often its action differs from the expert's (among episodes still running) and the
+    share of episodes that have crashed by then."""
+    episodes = run_episodes(student, seeds)
+    rate = disagreement_over_time([greedy_actions(expert, e.observations[:-1]) for e in episodes],
+                                  [e.actions for e in episodes])
+    crash_steps = np.array([len(e) - 1 for e in episodes if e.outcome == "crashed"])
+    failed = np.array([(crash_steps <= t).sum() for t in range(len(rate))]) / len(episodes)
+    return {"disagreement": rate, "failed": failed}
+
+
+def budget_schedule(n: int, rounds: int = 4) -> ImitationConfig:
+    """DAgger settings that use exactly ``n`` expert-labelled episodes: a fifth of them
+    (at least one) as demonstrations, the rest spread over up to ``rounds`` rounds."""
+    if n < 1:
+        raise ValueError(f"need at least one labelled episode, got {n}")
+    demo = max(1, n // 5)
+    r = min(rounds, n - demo)
+    if r == 0:
+        return ImitationConfig(demo_episodes=demo, dagger_iterations=0)
+    per = (n - demo) // r
+    demo = n - r * per
+    return ImitationConfig(demo_episodes=demo, dagger_iterations=r, dagger_episodes=per)
+
+
+def sample_efficiency(expert: torch.nn.Module, n_episodes: Sequence[int], repeats: Sequence[int],
+                      progress: bool = True) -> dict:
+    """BC and DAgger at each budget of expert-labelled episodes, for each repeat
+    (its own torch seed and its own training seeds); every student scored with the
+    evaluation protocol. Returns ``{"BC": array, "DAgger": array}`` of mean returns,
+    shape (len(n_episodes), len(repeats)), cached like any trained artifact."""
+    import lunarlab.imitation as this_module
+    from tqdm import tqdm
+
+    from .artifacts import cached, fingerprint
+    from .evaluate import evaluate
+
+    def configs(n, r):
+        dagger_cfg = budget_schedule(n)
+        shift = {"seed": r, "seed_offset": 60_000 + 1_000 * r}
+        return {"BC": ImitationConfig(demo_episodes=n, dagger_iterations=0, **shift),
+                "DAgger": dataclasses.replace(dagger_cfg, **shift)}
+
+    def build(_):
+        out = {m: [[0.0] * len(repeats) for _ in n_episodes] for m in METHODS}
+        jobs = [(i, j, n, r) for i, n in enumerate(n_episodes) for j, r in enumerate(repeats)]
+        for i, j, n, r in tqdm(jobs, desc="students", file=sys.stdout, mininterval=5, disable=not progress):
+            for method, cfg in configs(n, r).items():
+                artifact = METHODS[method](expert, cfg)
+                out[method][i][j] = evaluate(load_student(artifact, cfg), method).mean
+        return out
+
+    key = {"n_episodes": list(n_episodes), "repeats": list(repeats), "expert": fingerprint(expert)}
+    result = cached("sample-efficiency", key, build, code=[this_module])
+    return {m: np.array(result[m]) for m in METHODS}

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .envs import check_training_seed, training_seeds
+from .envs import MAX_STEPS, check_training_seed, training_seeds
 from .nets import PolicyNet
 from .rollout import Agent, greedy_actions, run_episodes, scores_of
 
@@ -38,7 +38,7 @@ class ImitationConfig:
     demo_episodes: int = 20        # expert episodes for behavioral cloning
     updates: int = 4000            # gradient steps of the first fit (whole epochs, rounded up)
     round_updates: int = 1500      # gradient steps of each DAgger refit (warm-started)
-    batch_size: int = 64
+    batch_size: int = 128
     lr: float = 1e-3
     weight_decay: float = 0.0
     hidden: tuple[int, ...] = (128, 128)
@@ -123,7 +123,7 @@ def fit(student: PolicyNet, data: Demonstrations, config: ImitationConfig,
     ``updates`` gradient steps in whole epochs; returns the mean loss of each epoch."""
     obs = torch.from_numpy(data.observations)
     actions = torch.from_numpy(data.actions).long()
-    opt = torch.optim.Adam(student.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    opt = torch.optim.Adam(student.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True)
     batches_per_epoch = -(-len(obs) // config.batch_size)
     losses = []
     student.train()
@@ -241,36 +241,28 @@ def disagreement_over_time(expert_actions: Sequence[np.ndarray], student_actions
 
 def time_profile(student: Agent, expert: Agent, seeds: Sequence[int]) -> dict:
     """Compounding error on LunarLander: run ``student`` and measure, step by step, how
-    often its action differs from the expert's (among episodes still running) and the
-    share of episodes that have crashed by then."""
+    often its action differs from the expert's (among episodes still running), and the
+    shares of episodes that have landed and that have crashed by then."""
     episodes = run_episodes(student, seeds)
     rate = disagreement_over_time([greedy_actions(expert, e.observations[:-1]) for e in episodes],
                                   [e.actions for e in episodes])
-    crash_steps = np.array([len(e) - 1 for e in episodes if e.outcome == "crashed"])
-    failed = np.array([(crash_steps <= t).sum() for t in range(len(rate))]) / len(episodes)
-    return {"disagreement": rate, "failed": failed}
+    steps = np.arange(MAX_STEPS)
+
+    def share_by_step(outcome):
+        ends = np.array([len(e) - 1 for e in episodes if e.outcome == outcome])
+        return np.array([(ends <= t).sum() for t in steps]) / len(episodes)
+
+    return {"disagreement": rate, "landed": share_by_step("landed"), "crashed": share_by_step("crashed")}
 
 
-def budget_schedule(n: int, rounds: int = 4) -> ImitationConfig:
-    """DAgger settings that use exactly ``n`` expert-labelled episodes: a fifth of them
-    (at least one) as demonstrations, the rest spread over up to ``rounds`` rounds."""
-    if n < 1:
-        raise ValueError(f"need at least one labelled episode, got {n}")
-    demo = max(1, n // 5)
-    r = min(rounds, n - demo)
-    if r == 0:
-        return ImitationConfig(demo_episodes=demo, dagger_iterations=0)
-    per = (n - demo) // r
-    demo = n - r * per
-    return ImitationConfig(demo_episodes=demo, dagger_iterations=r, dagger_episodes=per)
-
-
-def sample_efficiency(expert: torch.nn.Module, n_episodes: Sequence[int], repeats: Sequence[int],
-                      progress: bool = True) -> dict:
-    """BC and DAgger at each budget of expert-labelled episodes, for each repeat
-    (its own torch seed and its own training seeds); every student scored with the
+def sample_efficiency(expert: torch.nn.Module, demo_episodes: Sequence[int], repeats: Sequence[int],
+                      dagger_iterations: int = 4, dagger_episodes: int = 2, progress: bool = True) -> dict:
+    """BC and DAgger from each number of expert demonstrations, for each repeat (its
+    own torch seed and its own training seeds). DAgger starts from the same
+    demonstrations and adds ``dagger_iterations`` rounds of ``dagger_episodes``
+    student episodes labelled by the expert. Every student is scored with the
     evaluation protocol. Returns ``{"BC": array, "DAgger": array}`` of mean returns,
-    shape (len(n_episodes), len(repeats)), cached like any trained artifact."""
+    shape (len(demo_episodes), len(repeats)), cached like any trained artifact."""
     import lunarlab.imitation as this_module
     from tqdm import tqdm
 
@@ -278,20 +270,20 @@ def sample_efficiency(expert: torch.nn.Module, n_episodes: Sequence[int], repeat
     from .evaluate import evaluate
 
     def configs(n, r):
-        dagger_cfg = budget_schedule(n)
-        shift = {"seed": r, "seed_offset": 60_000 + 1_000 * r}
-        return {"BC": ImitationConfig(demo_episodes=n, dagger_iterations=0, **shift),
-                "DAgger": dataclasses.replace(dagger_cfg, **shift)}
+        base = ImitationConfig(demo_episodes=n, dagger_iterations=0, seed=r, seed_offset=60_000 + 1_000 * r)
+        return {"BC": base, "DAgger": dataclasses.replace(base, dagger_iterations=dagger_iterations,
+                                                          dagger_episodes=dagger_episodes)}
 
     def build(_):
-        out = {m: [[0.0] * len(repeats) for _ in n_episodes] for m in METHODS}
-        jobs = [(i, j, n, r) for i, n in enumerate(n_episodes) for j, r in enumerate(repeats)]
+        out = {m: [[0.0] * len(repeats) for _ in demo_episodes] for m in METHODS}
+        jobs = [(i, j, n, r) for i, n in enumerate(demo_episodes) for j, r in enumerate(repeats)]
         for i, j, n, r in tqdm(jobs, desc="students", file=sys.stdout, mininterval=5, disable=not progress):
             for method, cfg in configs(n, r).items():
                 artifact = METHODS[method](expert, cfg)
                 out[method][i][j] = evaluate(load_student(artifact, cfg), method).mean
         return out
 
-    key = {"n_episodes": list(n_episodes), "repeats": list(repeats), "expert": fingerprint(expert)}
+    key = {"demo_episodes": list(demo_episodes), "repeats": list(repeats), "expert": fingerprint(expert),
+           "dagger": [dagger_iterations, dagger_episodes]}
     result = cached("sample-efficiency", key, build, code=[this_module])
     return {m: np.array(result[m]) for m in METHODS}

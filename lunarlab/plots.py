@@ -112,7 +112,7 @@ def road_experiment(result, shown: int = 8) -> plt.Figure:
     ax.set_xlabel("x (forward)")
     ax.set_ylabel("y (lateral)")
     ax.set_title(f"{shown} rollouts each")
-    ax.legend(loc="lower left", fontsize="small", ncol=4)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), fontsize="small", ncol=4, frameon=False)
     steps = np.arange(1, c.horizon + 1)
     for name, style in (("BC", "-"), ("DAgger", "--"), ("expert", ":")):
         bx.plot(steps, result.off_road(name), style, color=color(name), lw=2.2, label=name)
@@ -271,20 +271,23 @@ def per_round(values: Mapping[str, Sequence[float]], ylabel: str, title: str,
 
 
 def over_episode_time(curves: Mapping[str, Mapping[str, np.ndarray]]) -> plt.Figure:
-    """Left: disagreement with the expert against time in the episode.
-    Right: share of episodes that have crashed by each time."""
+    """Left: disagreement with the expert against time in the episode (episodes still
+    flying). Right: share of episodes landed (solid) and crashed (dotted) by each step."""
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4))
     for name, c in curves.items():
-        ax.plot(np.asarray(c["disagreement"]) * 100, color=color(name), lw=1.8, label=name)
-        bx.plot(np.asarray(c["failed"]) * 100, color=color(name), lw=2.2, label=name)
+        if "disagreement" in c:
+            ax.plot(np.asarray(c["disagreement"]) * 100, color=color(name), lw=1.5, label=name)
+        bx.plot(np.asarray(c["landed"]) * 100, color=color(name), lw=2.2, label=f"{name} landed")
+        if np.any(c["crashed"]):
+            bx.plot(np.asarray(c["crashed"]) * 100, ":", color=color(name), lw=2, label=f"{name} crashed")
     ax.set_xlabel("step within the episode")
     ax.set_ylabel("actions unlike the expert's (%)")
-    ax.set_title("Disagreement, among episodes still running")
+    ax.set_title("Disagreement, among episodes still flying")
     bx.set_xlabel("step within the episode")
-    bx.set_ylabel("episodes crashed so far (%)")
-    bx.set_title("Failures accumulate")
+    bx.set_ylabel("episodes so far (%)")
+    bx.set_title("Landings (and crashes) by each step")
     for a in (ax, bx):
-        a.legend()
+        a.legend(fontsize=9)
     fig.tight_layout()
     return fig
 
@@ -301,9 +304,9 @@ def sample_efficiency(n_episodes: Sequence[int], returns: Mapping[str, np.ndarra
         ax.axhline(expert_mean, color=color("expert"), ls="--", lw=1.2, label="expert")
     ax.set_xscale("log")
     ax.set_xticks(n_episodes, [str(n) for n in n_episodes])
-    ax.set_xlabel("expert-labelled episodes")
+    ax.set_xlabel("expert demonstrations (episodes)")
     ax.set_ylabel("mean return, 100 held-out seeds")
-    ax.set_title("Return against expert labels")
+    ax.set_title("Return against demonstrations")
     ax.legend(fontsize=9)
     fig.tight_layout()
     return fig

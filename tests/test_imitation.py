@@ -58,15 +58,6 @@ def test_dagger_history_has_one_entry_per_round():
     assert student(__import__("torch").zeros(1, 8)).shape == (1, 4)
 
 
-def test_budget_schedule_uses_exactly_n_episodes():
-    for n in (1, 2, 3, 5, 7, 10, 20, 33):
-        c = imitation.budget_schedule(n)
-        assert c.demo_episodes + c.dagger_iterations * c.dagger_episodes == n
-        assert c.dagger_iterations <= 4 and c.demo_episodes >= 1
-    with pytest.raises(ValueError):
-        imitation.budget_schedule(0)
-
-
 def test_train_student_is_cached_and_checks_its_method(tmp_path, monkeypatch):
     monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path))
     from lunarlab.nets import PolicyNet
@@ -84,4 +75,5 @@ def test_train_student_is_cached_and_checks_its_method(tmp_path, monkeypatch):
 def test_time_profile_shapes():
     p = imitation.time_profile(heuristic_policy, heuristic_policy, [0, 1])
     assert np.all(p["disagreement"] == 0)           # the expert agrees with itself
-    assert p["failed"].shape == p["disagreement"].shape
+    assert p["landed"].shape == p["crashed"].shape == (1000,)
+    assert p["landed"][-1] + p["crashed"][-1] <= 1

@@ -16,7 +16,7 @@ from .envs import EVAL_SEEDS, Perturbation
 from .rollout import OUTCOMES, Agent, Episode, run_episodes
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, repr=False)
 class EvalResult:
     name: str
     seeds: tuple[int, ...]
@@ -68,6 +68,9 @@ class EvalResult:
         return {"agent": self.name, "episodes": self.n, "mean": round(self.mean, 2),
                 "std": round(self.std, 2), "landed": self.landed, "crashed": self.crashed,
                 "hovered": self.hovered}
+
+    def __repr__(self) -> str:
+        return f"EvalResult({self})"
 
     def __str__(self) -> str:
         return (f"{self.name}: {self.mean:.1f} +/- {self.std:.1f} over {self.n} episodes "

@@ -20,6 +20,7 @@ seeds only: demonstrations from ``seed_offset`` up, DAgger's rollouts after them
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import sys
 from typing import Callable, Sequence
@@ -28,7 +29,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .envs import MAX_STEPS, check_training_seed, training_seeds
+from .envs import MAX_STEPS, VALIDATION_SEEDS, check_training_seed, training_seeds
+from .evaluate import evaluate
 from .nets import PolicyNet
 from .rollout import Agent, greedy_actions, run_episodes, scores_of
 
@@ -36,8 +38,7 @@ from .rollout import Agent, greedy_actions, run_episodes, scores_of
 @dataclasses.dataclass(frozen=True)
 class ImitationConfig:
     demo_episodes: int = 20        # expert episodes for behavioral cloning
-    updates: int = 4000            # gradient steps of the first fit (whole epochs, rounded up)
-    round_updates: int = 1500      # gradient steps of each DAgger refit (warm-started)
+    updates: int = 4000            # gradient steps per fit (whole epochs, rounded up)
     batch_size: int = 128
     lr: float = 1e-3
     weight_decay: float = 0.0
@@ -49,8 +50,7 @@ class ImitationConfig:
     seed_offset: int = 50_000      # first training seed used for episodes
 
     def __post_init__(self):
-        positive = ("demo_episodes", "updates", "round_updates", "batch_size", "dagger_episodes",
-                    "holdout_episodes")
+        positive = ("demo_episodes", "updates", "batch_size", "dagger_episodes", "holdout_episodes")
         for name in positive:
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
@@ -170,21 +170,34 @@ def dagger(expert: Agent, config: ImitationConfig = ImitationConfig(),
     """DAgger: behavioral cloning, then ``dagger_iterations`` rounds of
     roll out the student, label its states with the expert, aggregate, refit.
 
-    Each refit continues training the current student on the aggregated data
-    (``round_updates`` gradient steps), so the loss curve shows each round's new
-    states arriving.
+    Each refit trains a fresh student on all the data aggregated so far. As in
+    Ross et al. (2011), the result is the best student of the sequence, judged
+    on the validation seeds (never the evaluation seeds).
     History: per round (round 0 is the BC start) the loss per epoch, the
-    action-matching accuracy on held-out expert states, the share of the
-    student's own actions the expert disagreed with, the student's mean return
-    on its rollouts, and the dataset size.
+    action-matching accuracy on held-out expert states, the validation score;
+    per rollout round the share of the student's own actions the expert
+    disagreed with and the student's mean return; the dataset sizes.
     """
     holdout = demonstrations(expert, config.seeds("holdout"))
     data = demonstrations(expert, config.seeds("demo"))
     rollout_seeds = config.seeds("dagger")
     student, generator = _new_student(config)
-    history = {"loss": [fit(student, data, config, generator, config.updates)],
-               "accuracy": [accuracy(student, holdout)],
-               "disagreement": [], "rollout_return": [], "states": [len(data)]}
+    history = {"loss": [], "accuracy": [], "validation": [], "disagreement": [], "rollout_return": [],
+               "states": []}
+    best_score, best_state = -np.inf, None
+
+    def record(losses):
+        nonlocal best_score, best_state
+        history["loss"].append(losses)
+        history["accuracy"].append(accuracy(student, holdout))
+        history["states"].append(len(data))
+        result = evaluate(student, "validation", seeds=VALIDATION_SEEDS)
+        history["validation"].append(result.mean - result.std)
+        if history["validation"][-1] > best_score:
+            best_score, best_state = history["validation"][-1], copy.deepcopy(student.state_dict())
+            history["kept_round"] = len(history["loss"]) - 1
+
+    record(fit(student, data, config, generator, config.updates))
     for i in range(config.dagger_iterations):
         seeds = rollout_seeds[i * config.dagger_episodes:(i + 1) * config.dagger_episodes]
         episodes = run_episodes(student, seeds)                  # the student's own states
@@ -192,11 +205,10 @@ def dagger(expert: Agent, config: ImitationConfig = ImitationConfig(),
         history["disagreement"].append(float((new.actions != np.concatenate([e.actions for e in episodes])).mean()))
         history["rollout_return"].append(float(new.returns.mean()))
         data = aggregate(data, new)                              # aggregate
-        history["loss"].append(fit(student, data, config, generator, config.round_updates))  # refit
-        history["accuracy"].append(accuracy(student, holdout))
-        history["states"].append(len(data))
+        student, generator = _new_student(config)                # refit
+        record(fit(student, data, config, generator, config.updates))
     history["labelled_episodes"] = config.demo_episodes + config.dagger_iterations * config.dagger_episodes
-    return {"state_dict": student.state_dict(), "history": history}
+    return {"state_dict": best_state, "history": history}
 
 
 def load_student(artifact: dict, config: ImitationConfig) -> PolicyNet:
@@ -256,12 +268,14 @@ def time_profile(student: Agent, expert: Agent, seeds: Sequence[int]) -> dict:
 
 
 def sample_efficiency(expert: torch.nn.Module, demo_episodes: Sequence[int], repeats: Sequence[int],
-                      dagger_iterations: int = 4, dagger_episodes: int = 2, progress: bool = True) -> dict:
+                      dagger_iterations: int = 4, dagger_episodes: int = 2, updates: int = 2000,
+                      progress: bool = True) -> dict:
     """BC and DAgger from each number of expert demonstrations, for each repeat (its
     own torch seed and its own training seeds). DAgger starts from the same
     demonstrations and adds ``dagger_iterations`` rounds of ``dagger_episodes``
     student episodes labelled by the expert. Every student is scored with the
-    evaluation protocol. Returns ``{"BC": array, "DAgger": array}`` of mean returns,
+    evaluation protocol. Every fit takes ``updates`` gradient steps (fewer than a
+    chapter's single students, so that the 30 trainings stay within minutes). Returns ``{"BC": array, "DAgger": array}`` of mean returns,
     shape (len(demo_episodes), len(repeats)), cached like any trained artifact."""
     import lunarlab.imitation as this_module
     from tqdm import tqdm
@@ -270,7 +284,8 @@ def sample_efficiency(expert: torch.nn.Module, demo_episodes: Sequence[int], rep
     from .evaluate import evaluate
 
     def configs(n, r):
-        base = ImitationConfig(demo_episodes=n, dagger_iterations=0, seed=r, seed_offset=60_000 + 1_000 * r)
+        base = ImitationConfig(demo_episodes=n, dagger_iterations=0, updates=updates, seed=r,
+                               seed_offset=60_000 + 1_000 * r)
         return {"BC": base, "DAgger": dataclasses.replace(base, dagger_iterations=dagger_iterations,
                                                           dagger_episodes=dagger_episodes)}
 
@@ -284,6 +299,6 @@ def sample_efficiency(expert: torch.nn.Module, demo_episodes: Sequence[int], rep
         return out
 
     key = {"demo_episodes": list(demo_episodes), "repeats": list(repeats), "expert": fingerprint(expert),
-           "dagger": [dagger_iterations, dagger_episodes]}
+           "dagger": [dagger_iterations, dagger_episodes], "updates": updates}
     result = cached("sample-efficiency", key, build, code=[this_module])
     return {m: np.array(result[m]) for m in METHODS}

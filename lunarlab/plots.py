@@ -219,17 +219,15 @@ def return_distribution(result, solved: float = 200.0) -> plt.Figure:
 
 def loss_per_epoch(losses: Sequence[Sequence[float]], title: str = "Cross-entropy per epoch",
                    labels: Sequence[str] | None = None) -> plt.Figure:
-    """Training loss per epoch; one segment per fit (DAgger round), laid end to end."""
+    """Training loss per epoch, one curve per fit (per DAgger round)."""
     fig, ax = plt.subplots(figsize=(8, 3.8))
-    palette = sns.color_palette("crest", len(losses))
-    start = 0
+    palette = sns.color_palette("crest", len(losses)) if len(losses) > 1 else [color("BC")]
     for i, curve in enumerate(losses):
-        epochs = np.arange(start, start + len(curve)) + 1
-        label = labels[i] if labels else None
-        ax.plot(epochs, curve, color=palette[i] if len(losses) > 1 else color("BC"), lw=1.8, label=label)
-        start += len(curve)
+        ax.plot(np.arange(1, len(curve) + 1), curve, color=palette[i], lw=1.8,
+                label=labels[i] if labels else None)
+    ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("epoch" if len(losses) == 1 else "epoch (rounds laid end to end)")
+    ax.set_xlabel("epoch")
     ax.set_ylabel("cross-entropy (log loss)")
     ax.set_title(title)
     if labels:

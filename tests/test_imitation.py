@@ -8,7 +8,7 @@ from lunarlab.envs import EVAL_SEEDS
 from lunarlab.imitation import ImitationConfig
 from lunarlab.rollout import heuristic_policy
 
-SMALL = ImitationConfig(demo_episodes=2, updates=150, round_updates=60, dagger_iterations=2,
+SMALL = ImitationConfig(demo_episodes=2, updates=150, dagger_iterations=2,
                         dagger_episodes=1, holdout_episodes=1)
 
 
@@ -54,6 +54,7 @@ def test_dagger_history_has_one_entry_per_round():
     assert len(h["disagreement"]) == len(h["rollout_return"]) == 2
     assert h["states"][0] < h["states"][1] < h["states"][2]
     assert h["labelled_episodes"] == 4
+    assert len(h["validation"]) == 3 and 0 <= h["kept_round"] <= 2
     student = imitation.load_student(artifact, SMALL)
     assert student(__import__("torch").zeros(1, 8)).shape == (1, 4)
 

@@ -109,7 +109,7 @@ def reference_double_dqn_target(rewards, next_q_online, next_q_target, dones, ga
     return rewards + gamma * (1.0 - dones) * next_q_target.gather(1, best).squeeze(1)
 
 
-def check_double_dqn_target(student: Callable) -> bool:
+def check_double_dqn_target(student: Callable) -> Verdict:
     """Exercise 3: the Double DQN target on torch tensors.
 
     The cases are built so that the vanilla DQN target (max over the target

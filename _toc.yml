@@ -5,6 +5,11 @@ parts:
     chapters:
       - file: book/01-mdp
       - file: book/02-toy-road
+  - caption: Learning to land
+    chapters:
+      - file: book/03-dqn-expert
+      - file: book/04-behavioral-cloning
+      - file: book/05-dagger
   - caption: Appendix
     chapters:
       - file: book/appendix-bound

@@ -38,7 +38,7 @@ from tqdm import tqdm
 
 from .envs import N_ACTIONS, OBS_DIM, TRAIN_SEED_LIMIT, VALIDATION_SEEDS, check_training_seed, make_env
 from .nets import PolicyNet
-from .rollout import run_episodes
+from .evaluate import evaluate
 
 LR_SCHEDULES = ("constant", "linear", "cosine")
 LOSSES = ("huber", "mse")
@@ -264,8 +264,8 @@ class NStepWriter:
 
 def validation_score(net: nn.Module, select_by: str = "mean_minus_std") -> tuple[float, float, float]:
     """(score, mean, std) of greedy returns on the validation seeds."""
-    returns = np.array([e.ret for e in run_episodes(net, VALIDATION_SEEDS)])
-    mean, std = float(returns.mean()), float(returns.std())
+    result = evaluate(net, "validation", seeds=VALIDATION_SEEDS)
+    mean, std = result.mean, result.std
     return (mean - std if select_by == "mean_minus_std" else mean), mean, std
 
 

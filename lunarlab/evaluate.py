@@ -12,7 +12,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .envs import EVAL_SEEDS, Perturbation
+from .envs import EVAL_SEEDS, N_ACTIONS, Perturbation
 from .rollout import OUTCOMES, Agent, Episode, run_episodes
 
 
@@ -57,8 +57,6 @@ class EvalResult:
 
     def action_counts(self) -> np.ndarray:
         """How often each action was taken, over all evaluation episodes."""
-        from .envs import N_ACTIONS
-
         if not self.episodes:
             raise ValueError("this result keeps no episodes to count actions in")
         return np.bincount(np.concatenate([e.actions for e in self.episodes]), minlength=N_ACTIONS)

@@ -23,7 +23,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import sys
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -165,8 +165,7 @@ def behavioral_cloning(expert: Agent, config: ImitationConfig = ImitationConfig(
                         "demo_return_mean": float(data.returns.mean())}}
 
 
-def dagger(expert: Agent, config: ImitationConfig = ImitationConfig(),
-           aggregate: Callable[[Demonstrations, Demonstrations], Demonstrations] = Demonstrations.__add__) -> dict:
+def dagger(expert: Agent, config: ImitationConfig = ImitationConfig()) -> dict:
     """DAgger: behavioral cloning, then ``dagger_iterations`` rounds of
     roll out the student, label its states with the expert, aggregate, refit.
 
@@ -204,7 +203,7 @@ def dagger(expert: Agent, config: ImitationConfig = ImitationConfig(),
         new = label(expert, visited_states(episodes), [e.ret for e in episodes])   # expert labels
         history["disagreement"].append(float((new.actions != np.concatenate([e.actions for e in episodes])).mean()))
         history["rollout_return"].append(float(new.returns.mean()))
-        data = aggregate(data, new)                              # aggregate
+        data = data + new                                        # aggregate
         student, generator = _new_student(config)                # refit
         record(fit(student, data, config, generator, config.updates))
     history["labelled_episodes"] = config.demo_episodes + config.dagger_iterations * config.dagger_episodes

@@ -29,7 +29,7 @@ ABLATIONS = {
     "vanilla DQN target": {"double": False},
     "time-limit cut is terminal": {"truncation_is_terminal": True},
     "keep the last checkpoint": {"select_by": "last"},
-    "MSE loss": {"loss": "mse"},
+    "Huber loss": {"loss": "huber"},
     "constant learning rate": {"lr_schedule": "constant"},
 }
 

@@ -19,6 +19,13 @@ Design choices (what each one buys is measured in ``benchmarks/``):
 * **Time limits are not terminal**: an episode cut off after 1000 steps is
   bootstrapped from its last state; only crashes and landings stop the sum.
 * **Lockstep environments**: one batched forward pass acts for all of them.
+* **Squared error, not Huber**: the lander is paid +100 only after sitting still
+  for about 25 steps, and nothing in the observation shows how long it has sat.
+  The targets of a resting state are therefore 0 most of the time and 100 now
+  and then. The squared error fits their mean (about 80); the Huber loss,
+  whose gradient is the same for every error beyond 1, settles where the
+  rare large targets' pull balances the many small ones (about 4). An expert
+  that values rest that little fidgets on the ground until the time limit.
 * **Checkpoint selection on validation seeds** (never the evaluation seeds).
 """
 
@@ -52,7 +59,7 @@ class DQNConfig:
     """Every hyperparameter of the expert. Steps count environment steps summed over all envs."""
 
     seed: int = 0                       # training seed, in [0, 100000)
-    total_steps: int = 800_000          # environment steps, all envs together
+    total_steps: int = 1_000_000        # environment steps, all envs together
     n_envs: int = 8                     # environments stepped in lockstep
     hidden: tuple[int, ...] = (128, 128)
     dueling: bool = False               # False: a plain PolicyNet (loadable by every chapter)
@@ -66,7 +73,7 @@ class DQNConfig:
     lr_final: float = 5e-5              # end of the schedule ("constant" ignores it)
     lr_schedule: str = "linear"
     adam_eps: float = 1e-5
-    loss: str = "huber"
+    loss: str = "mse"                   # "huber" estimates something like a median, see the docstring
     max_grad_norm: float = 10.0
     tau: float = 0.005                  # target net <- tau * online + (1 - tau) * target
     target_update_every: int = 1        # gradient steps between target updates

@@ -40,7 +40,7 @@ class ImitationConfig:
     demo_episodes: int = 20        # expert episodes for behavioral cloning
     updates: int = 4000            # gradient steps per fit (whole epochs, rounded up)
     batch_size: int = 128
-    lr: float = 1e-3
+    lr: float = 1e-3               # at the start of each fit; it decays to 0 along a cosine
     weight_decay: float = 0.0
     hidden: tuple[int, ...] = (128, 128)
     dagger_iterations: int = 5     # rounds of roll out, label, aggregate, refit
@@ -120,14 +120,20 @@ def accuracy(student: Agent, data: Demonstrations) -> float:
 def fit(student: PolicyNet, data: Demonstrations, config: ImitationConfig,
         generator: torch.Generator, updates: int) -> list[float]:
     """Cross-entropy training of ``student`` on the expert's actions, for about
-    ``updates`` gradient steps in whole epochs; returns the mean loss of each epoch."""
+    ``updates`` gradient steps in whole epochs; returns the mean loss of each epoch.
+
+    The learning rate falls from ``config.lr`` to zero along a cosine, so the
+    student ends at a settled fit rather than wherever the last noisy minibatch
+    left it."""
     obs = torch.from_numpy(data.observations)
     actions = torch.from_numpy(data.actions).long()
     opt = torch.optim.Adam(student.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True)
     batches_per_epoch = -(-len(obs) // config.batch_size)
+    epochs = -(-updates // batches_per_epoch)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs * batches_per_epoch)
     losses = []
     student.train()
-    for _ in range(-(-updates // batches_per_epoch)):
+    for _ in range(epochs):
         order = torch.randperm(len(obs), generator=generator)
         total = 0.0
         for start in range(0, len(obs), config.batch_size):
@@ -136,6 +142,7 @@ def fit(student: PolicyNet, data: Demonstrations, config: ImitationConfig,
             opt.zero_grad()
             loss.backward()
             opt.step()
+            schedule.step()
             total += loss.item() * len(idx)
         losses.append(total / len(obs))
     student.eval()

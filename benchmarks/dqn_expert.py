@@ -25,11 +25,12 @@ from lunarlab.evaluate import evaluate
 # Each ablation changes one design choice of the default recipe.
 ABLATIONS = {
     "default recipe": {},
+    "Huber loss": {"loss": "huber"},
+    "800k steps": {"total_steps": 800_000},
     "1-step returns": {"n_step": 1},
     "vanilla DQN target": {"double": False},
     "time-limit cut is terminal": {"truncation_is_terminal": True},
     "keep the last checkpoint": {"select_by": "last"},
-    "Huber loss": {"loss": "huber"},
     "constant learning rate": {"lr_schedule": "constant"},
 }
 

@@ -117,6 +117,23 @@ def accuracy(student: Agent, data: Demonstrations) -> float:
     return float((greedy_actions(student, data.observations) == data.actions).mean())
 
 
+def score_gap(scores: np.ndarray) -> np.ndarray:
+    """Per state, the expert's best action score minus its second best: the least
+    a wrong choice costs, in the expert's own units (0 where two actions tie)."""
+    top2 = np.sort(np.asarray(scores, dtype=np.float64), axis=1)[:, -2:]
+    return top2[:, 1] - top2[:, 0]
+
+
+def accuracy_by_gap(student: Agent, data: Demonstrations, bins: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Action matching within quantile bins of the expert's :func:`score_gap`:
+    returns the ``bins + 1`` bin edges and the student's accuracy in each bin."""
+    gap = score_gap(data.scores)
+    edges = np.quantile(gap, np.linspace(0, 1, bins + 1))
+    which = np.clip(np.searchsorted(edges, gap, side="right") - 1, 0, bins - 1)
+    match = greedy_actions(student, data.observations) == data.actions
+    return edges, np.array([match[which == b].mean() for b in range(bins)])
+
+
 def fit(student: PolicyNet, data: Demonstrations, config: ImitationConfig,
         generator: torch.Generator, updates: int) -> list[float]:
     """Cross-entropy training of ``student`` on the expert's actions, for about

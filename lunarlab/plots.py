@@ -253,6 +253,27 @@ def confusion(expert_actions: np.ndarray, student_actions: np.ndarray,
     return fig
 
 
+def match_by_gap(edges: Sequence[float], shares: Mapping[str, Sequence[float]]) -> plt.Figure:
+    """Action matching per bin of the expert's score gap, one group of bars per bin and
+    one bar per student (``shares[student][bin]``, as fractions)."""
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    students = list(shares)
+    width = 0.8 / len(students)
+    x = np.arange(len(edges) - 1)
+    for i, name in enumerate(students):
+        ax.bar(x + (i - (len(students) - 1) / 2) * width, np.asarray(shares[name]) * 100, width,
+               label=name, color=color(name) if name in AGENT_COLORS else None)
+    ax.axhline(25, color="black", ls=":", lw=1, label="chance (4 actions)")
+    ax.set_xticks(x, [f"{lo:.2f} to {hi:.2f}" for lo, hi in zip(edges[:-1], edges[1:])])
+    ax.set_xlabel("expert's best score minus its second best (quarters of the held-out states)")
+    ax.set_ylabel("matches the expert (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title("Where the student matches the expert")
+    ax.legend(fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
 def per_round(values: Mapping[str, Sequence[float]], ylabel: str, title: str,
               percent: bool = True) -> plt.Figure:
     """One line per quantity across DAgger rounds (round 0 is behavioral cloning)."""

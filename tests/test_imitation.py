@@ -78,3 +78,22 @@ def test_time_profile_shapes():
     assert np.all(p["disagreement"] == 0)           # the expert agrees with itself
     assert p["landed"].shape == p["crashed"].shape == (1000,)
     assert p["landed"][-1] + p["crashed"][-1] <= 1
+
+
+def test_score_gap_is_best_minus_second_best():
+    scores = np.array([[1.0, 3.0, 2.0, 0.0],    # gap 1
+                       [5.0, 5.0, 0.0, 0.0],    # a tie: gap 0
+                       [0.0, 0.0, 0.0, 3.0]])   # gap 3
+    assert np.allclose(imitation.score_gap(scores), [1.0, 0.0, 3.0])
+
+
+def test_accuracy_by_gap_bins_the_states_in_equal_quarters():
+    demos = imitation.demonstrations(heuristic_policy, [0])
+    rng = np.random.default_rng(0)
+    scores = rng.normal(size=demos.scores.shape).astype(np.float32)
+    data = imitation.label(lambda o: scores[:len(o)], demos.observations)
+    # the expert itself matches everywhere; a constant agent only where its action is the label
+    edges, acc = imitation.accuracy_by_gap(lambda o: scores[:len(o)], data)
+    assert len(edges) == 5 and np.all(np.diff(edges) >= 0) and np.allclose(acc, 1.0)
+    _, acc0 = imitation.accuracy_by_gap(lambda o: np.tile([1.0, 0, 0, 0], (len(o), 1)), data)
+    assert np.all((0 <= acc0) & (acc0 <= 1)) and not np.allclose(acc0, 1.0)

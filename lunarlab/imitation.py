@@ -10,7 +10,8 @@ Read top to bottom:
    actions, one history entry per epoch.
 4. :func:`behavioral_cloning` is ``fit`` on the expert's demonstrations.
 5. :func:`dagger` starts from behavioral cloning, then repeats: roll out the
-   student, label the states *it* visited with the expert, aggregate, refit.
+   student (a share of its actions replaced by random ones), label the states
+   *it* visited with the expert, aggregate, refit.
 
 The expert is any agent (a torch module or a function from observations to
 action scores); the student is a :class:`lunarlab.nets.PolicyNet` whose
@@ -20,7 +21,6 @@ seeds only: demonstrations from ``seed_offset`` up, DAgger's rollouts after them
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import sys
 from typing import Sequence
@@ -29,7 +29,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .envs import MAX_STEPS, VALIDATION_SEEDS, check_training_seed, training_seeds
+from .envs import MAX_STEPS, N_ACTIONS, VALIDATION_SEEDS, check_training_seed, training_seeds
 from .evaluate import evaluate
 from .nets import PolicyNet
 from .rollout import Agent, greedy_actions, run_episodes, scores_of
@@ -45,6 +45,7 @@ class ImitationConfig:
     hidden: tuple[int, ...] = (128, 128)
     dagger_iterations: int = 5     # rounds of roll out, label, aggregate, refit
     dagger_episodes: int = 5       # student episodes labelled per round
+    rollout_noise: float = 0.2     # share of DAgger's rollout steps flown with a random action
     holdout_episodes: int = 5      # expert episodes kept aside to measure action matching
     seed: int = 0                  # torch seed for initialisation and minibatches
     seed_offset: int = 50_000      # first training seed used for episodes
@@ -56,6 +57,8 @@ class ImitationConfig:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if self.dagger_iterations < 0:
             raise ValueError(f"dagger_iterations must be >= 0, got {self.dagger_iterations}")
+        if not 0.0 <= self.rollout_noise < 1.0:
+            raise ValueError(f"rollout_noise must lie in [0, 1), got {self.rollout_noise}")
         if not self.lr > 0:
             raise ValueError(f"lr must be positive, got {self.lr}")
         check_training_seed(self.seed_offset)
@@ -104,6 +107,20 @@ def label(expert: Agent, observations: np.ndarray, returns: Sequence[float] = ()
 def visited_states(episodes) -> np.ndarray:
     """Every state in which an action was taken (the final observation is dropped)."""
     return np.concatenate([e.observations[:-1] for e in episodes])
+
+
+def with_random_actions(agent: Agent, share: float, rng: np.random.Generator) -> Agent:
+    """``agent``, except that on about ``share`` of the steps it takes a uniformly
+    random action instead of its own."""
+    if share == 0:
+        return agent
+
+    def act(obs):
+        scores = scores_of(agent, obs).copy()
+        swap = rng.random(len(scores)) < share
+        scores[swap] = np.eye(N_ACTIONS, dtype=scores.dtype)[rng.integers(0, N_ACTIONS, swap.sum())]
+        return scores
+    return act
 
 
 def demonstrations(expert: Agent, seeds: Sequence[int]) -> Demonstrations:
@@ -193,45 +210,48 @@ def dagger(expert: Agent, config: ImitationConfig = ImitationConfig()) -> dict:
     """DAgger: behavioral cloning, then ``dagger_iterations`` rounds of
     roll out the student, label its states with the expert, aggregate, refit.
 
-    Each refit trains a fresh student on all the data aggregated so far. As in
-    Ross et al. (2011), the result is the best student of the sequence, judged
-    on the validation seeds (never the evaluation seeds).
+    In the rollouts a share ``config.rollout_noise`` of the student's actions is
+    replaced by random ones, so that the expert also labels the states just off
+    the student's path, where its rarer mistakes would take it (the idea of DART,
+    Laskey et al. 2017, applied to the student's flights). Each refit trains a
+    fresh student on all the data aggregated so far; the result is the last one.
     History: per round (round 0 is the BC start) the loss per epoch, the
-    action-matching accuracy on held-out expert states, the validation score;
-    per rollout round the share of the student's own actions the expert
-    disagreed with and the student's mean return; the dataset sizes.
+    action-matching accuracy on held-out expert states, the validation score
+    (mean minus standard deviation on the validation seeds, never the
+    evaluation seeds), the data set size, and the median :func:`score_gap` of
+    the states labelled that round (round 0: the demonstrations); per rollout
+    round the share of visited states where the student's own choice differs
+    from the expert's, and the mean return of those (noisy) rollouts.
     """
     holdout = demonstrations(expert, config.seeds("holdout"))
     data = demonstrations(expert, config.seeds("demo"))
     rollout_seeds = config.seeds("dagger")
     student, generator = _new_student(config)
+    noise = np.random.default_rng(config.seed)
     history = {"loss": [], "accuracy": [], "validation": [], "disagreement": [], "rollout_return": [],
-               "states": []}
-    best_score, best_state = -np.inf, None
+               "states": [], "median_gap": [float(np.median(score_gap(data.scores)))]}
 
     def record(losses):
-        nonlocal best_score, best_state
         history["loss"].append(losses)
         history["accuracy"].append(accuracy(student, holdout))
         history["states"].append(len(data))
         result = evaluate(student, "validation", seeds=VALIDATION_SEEDS)
         history["validation"].append(result.mean - result.std)
-        if history["validation"][-1] > best_score:
-            best_score, best_state = history["validation"][-1], copy.deepcopy(student.state_dict())
-            history["kept_round"] = len(history["loss"]) - 1
 
     record(fit(student, data, config, generator, config.updates))
     for i in range(config.dagger_iterations):
         seeds = rollout_seeds[i * config.dagger_episodes:(i + 1) * config.dagger_episodes]
-        episodes = run_episodes(student, seeds)                  # the student's own states
-        new = label(expert, visited_states(episodes), [e.ret for e in episodes])   # expert labels
-        history["disagreement"].append(float((new.actions != np.concatenate([e.actions for e in episodes])).mean()))
+        episodes = run_episodes(with_random_actions(student, config.rollout_noise, noise), seeds)
+        states = visited_states(episodes)                        # the student's own states
+        new = label(expert, states, [e.ret for e in episodes])   # expert labels
+        history["disagreement"].append(float((greedy_actions(student, states) != new.actions).mean()))
         history["rollout_return"].append(float(new.returns.mean()))
+        history["median_gap"].append(float(np.median(score_gap(new.scores))))
         data = data + new                                        # aggregate
         student, generator = _new_student(config)                # refit
         record(fit(student, data, config, generator, config.updates))
     history["labelled_episodes"] = config.demo_episodes + config.dagger_iterations * config.dagger_episodes
-    return {"state_dict": best_state, "history": history}
+    return {"state_dict": student.state_dict(), "history": history}
 
 
 def load_student(artifact: dict, config: ImitationConfig) -> PolicyNet:

@@ -54,7 +54,7 @@ def test_dagger_history_has_one_entry_per_round():
     assert len(h["disagreement"]) == len(h["rollout_return"]) == 2
     assert h["states"][0] < h["states"][1] < h["states"][2]
     assert h["labelled_episodes"] == 4
-    assert len(h["validation"]) == 3 and 0 <= h["kept_round"] <= 2
+    assert len(h["validation"]) == len(h["median_gap"]) == 3
     student = imitation.load_student(artifact, SMALL)
     assert student(__import__("torch").zeros(1, 8)).shape == (1, 4)
 
@@ -85,6 +85,19 @@ def test_score_gap_is_best_minus_second_best():
                        [5.0, 5.0, 0.0, 0.0],    # a tie: gap 0
                        [0.0, 0.0, 0.0, 3.0]])   # gap 3
     assert np.allclose(imitation.score_gap(scores), [1.0, 0.0, 3.0])
+
+
+def test_random_actions_replace_about_the_given_share():
+    obs = np.zeros((4000, 8), dtype=np.float32)
+    always_main = lambda o: np.tile([0.0, 0.0, 1.0, 0.0], (len(o), 1))
+    assert imitation.with_random_actions(always_main, 0.0, np.random.default_rng(0)) is always_main
+    noisy = imitation.with_random_actions(always_main, 0.2, np.random.default_rng(0))
+    actions = noisy(obs).argmax(axis=1)
+    # a random action is the agent's own a quarter of the time: 0.2 * 3/4 = 15% differ
+    assert abs((actions != 2).mean() - 0.15) < 0.02
+    assert set(np.unique(actions)) == {0, 1, 2, 3}
+    with pytest.raises(ValueError, match="rollout_noise"):
+        ImitationConfig(rollout_noise=1.0)
 
 
 def test_accuracy_by_gap_bins_the_states_in_equal_quarters():

@@ -15,6 +15,7 @@ among a hundred flights is enough to double a student's standard deviation.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 
 import lunarlab  # noqa: F401  (one torch thread)
@@ -36,15 +37,14 @@ def main() -> None:
     expert, _ = load_expert(progress=False)
     dev = training_seeds(args.episodes, 90_000)
     print(json.dumps(evaluate(expert, "expert", seeds=dev).row()), flush=True)
-    recipes = [("BC", ImitationConfig(demo_episodes=20, dagger_iterations=0))] if args.bc else []
-    recipes += [(f"DAgger, rollout noise {noise}", ImitationConfig(demo_episodes=20, dagger_iterations=5,
-                                                                   dagger_episodes=10, rollout_noise=noise))
+    recipes = [("BC", "BC", ImitationConfig(demo_episodes=20, dagger_iterations=0))] if args.bc else []
+    recipes += [("DAgger", f"DAgger, rollout noise {noise}",
+                 ImitationConfig(demo_episodes=20, dagger_iterations=5, dagger_episodes=10, rollout_noise=noise))
                 for noise in args.noise]
     failures = {}
-    for name, config in recipes:
-        method = name.split(",")[0]
+    for method, name, config in recipes:
         for seed in args.seeds:
-            student, _ = train_student(method, expert, ImitationConfig(**{**vars(config), "seed": seed}))
+            student, _ = train_student(method, expert, dataclasses.replace(config, seed=seed))
             r = evaluate(student, f"{name}, seed {seed}", seeds=dev)
             failures.setdefault(name, []).append(r.crashed + r.hovered)
             print(json.dumps({**r.row(), "failed": failures[name][-1]}), flush=True)

@@ -177,17 +177,20 @@ def dqn_training_curve(history: Mapping, window: int = 50, solved: float = 200.0
     return fig
 
 
+def _grouped_bars(ax, values: Mapping[str, Sequence[float]], group_names: Sequence[str]) -> None:
+    """One group of bars per entry of ``group_names``, one bar per agent in ``values``."""
+    width = 0.8 / len(values)
+    x = np.arange(len(group_names))
+    for i, (name, v) in enumerate(values.items()):
+        ax.bar(x + (i - (len(values) - 1) / 2) * width, v, width, label=name, color=color(name))
+    ax.set_xticks(x, group_names)
+
+
 def action_histogram(counts: Mapping[str, Sequence[float]], action_names: Sequence[str]) -> plt.Figure:
     """Share of each action, one group of bars per policy (``counts[policy][action]``)."""
     fig, ax = plt.subplots(figsize=(7, 3.8))
-    policies = list(counts)
-    width = 0.8 / len(policies)
-    x = np.arange(len(action_names))
-    for i, p in enumerate(policies):
-        share = np.asarray(counts[p], dtype=float)
-        share = share / share.sum()
-        ax.bar(x + (i - (len(policies) - 1) / 2) * width, share, width, label=p, color=color(p))
-    ax.set_xticks(x, action_names)
+    shares = {p: np.asarray(c, dtype=float) / np.sum(c) for p, c in counts.items()}
+    _grouped_bars(ax, shares, action_names)
     ax.set_ylabel("share of steps")
     ax.set_title("Which engines the policy fires")
     ax.legend()
@@ -257,14 +260,9 @@ def match_by_gap(edges: Sequence[float], shares: Mapping[str, Sequence[float]]) 
     """Action matching per bin of the expert's score gap, one group of bars per bin and
     one bar per student (``shares[student][bin]``, as fractions)."""
     fig, ax = plt.subplots(figsize=(7, 3.8))
-    students = list(shares)
-    width = 0.8 / len(students)
-    x = np.arange(len(edges) - 1)
-    for i, name in enumerate(students):
-        ax.bar(x + (i - (len(students) - 1) / 2) * width, np.asarray(shares[name]) * 100, width,
-               label=name, color=color(name) if name in AGENT_COLORS else None)
+    _grouped_bars(ax, {name: np.asarray(v) * 100 for name, v in shares.items()},
+                  [f"{lo:.2f} to {hi:.2f}" for lo, hi in zip(edges[:-1], edges[1:])])
     ax.axhline(25, color="black", ls=":", lw=1, label="chance (4 actions)")
-    ax.set_xticks(x, [f"{lo:.2f} to {hi:.2f}" for lo, hi in zip(edges[:-1], edges[1:])])
     ax.set_xlabel("expert's best score minus its second best (quarters of the held-out states)")
     ax.set_ylabel("matches the expert (%)")
     ax.set_ylim(0, 100)

@@ -109,4 +109,7 @@ def test_accuracy_by_gap_bins_the_states_in_equal_quarters():
     edges, acc = imitation.accuracy_by_gap(lambda o: scores[:len(o)], data)
     assert len(edges) == 5 and np.all(np.diff(edges) >= 0) and np.allclose(acc, 1.0)
     _, acc0 = imitation.accuracy_by_gap(lambda o: np.tile([1.0, 0, 0, 0], (len(o), 1)), data)
-    assert np.all((0 <= acc0) & (acc0 <= 1)) and not np.allclose(acc0, 1.0)
+    gap = imitation.score_gap(data.scores)
+    top = gap >= edges[3]
+    assert np.isclose(acc0[-1], (data.actions[top] == 0).mean())
+    assert np.isclose(acc0.mean(), (data.actions == 0).mean(), atol=0.01)   # equal quarters

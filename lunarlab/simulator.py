@@ -1,0 +1,225 @@
+"""A planner's copy of a LunarLander world: snapshot, restore, and its own noise.
+
+``copy.deepcopy(env)`` does not copy LunarLander: the environment pickles
+through EzPickle, which rebuilds a fresh, un-reset environment from its
+constructor arguments, so the Box2D world (the lander's position and speed)
+is lost. A planner needs its own snapshot.
+
+A :class:`Snapshot` holds everything that decides the next step and that
+pybox2d lets us read and write:
+
+* the lander's and both legs' position, angle, linear and angular velocity;
+* the legs' ground-contact flags, the game-over flag, the shaping baseline
+  (``prev_shaping``), the wind and turbulence indices;
+* the step count (LunarLander is cut off after 1000 steps).
+
+Not in it, because pybox2d exposes neither: the contact solver's warm-start
+impulses (for leg contacts and for the leg joints) and a body's sleep timer
+(a landing is paid when the lander falls asleep). Restoring sets the bodies
+awake, which resets that timer. So replays agree closely in free flight and
+drift after the first leg contact; :func:`replay_drift` measures it.
+
+Particles are left out: they collide only with the ground, never the lander
+(and are only created when rendering).
+
+A :class:`Simulator` is a private environment on the same terrain as a real
+episode (reset with the episode's seed and perturbation) whose engine noise
+is drawn from its *own* random generator: a planner must not see the real
+world's future noise by sharing its RNG state.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Mapping, NamedTuple, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from .envs import MAX_STEPS, Perturbation, make_env
+
+
+class Snapshot(NamedTuple):
+    """The restorable state of one LunarLander episode (see the module docstring)."""
+
+    bodies: tuple        # per body (lander, left leg, right leg): (x, y, angle, vx, vy, omega)
+    contacts: tuple      # (left leg on the ground, right leg on the ground)
+    game_over: bool
+    prev_shaping: float | None
+    wind_idx: int | None
+    torque_idx: int | None
+    steps: int           # steps taken so far in the episode
+
+
+def _time_limit(env: gym.Env) -> gym.wrappers.TimeLimit | None:
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, gym.wrappers.TimeLimit):
+            return env
+        env = env.env
+    return None
+
+
+def _steps_of(env: gym.Env) -> int:
+    if isinstance(env, Simulator):
+        return env.steps
+    limit = _time_limit(env)
+    return int(limit._elapsed_steps or 0) if limit is not None else 0
+
+
+def snapshot(env: "gym.Env | Simulator") -> Snapshot:
+    """The state of ``env`` (a Gymnasium LunarLander, wrapped or not, or a :class:`Simulator`)."""
+    u = env.unwrapped
+    if u.lander is None:
+        raise ValueError("this environment has not been reset: there is no lander to snapshot")
+    bodies = []
+    for b in (u.lander, u.legs[0], u.legs[1]):
+        x, y = b.position
+        vx, vy = b.linearVelocity
+        bodies.append((x, y, b.angle, vx, vy, b.angularVelocity))
+    return Snapshot(tuple(bodies), (u.legs[0].ground_contact, u.legs[1].ground_contact),
+                    u.game_over, u.prev_shaping, getattr(u, "wind_idx", None),
+                    getattr(u, "torque_idx", None), _steps_of(env))
+
+
+def restore(env: "gym.Env | Simulator", snap: Snapshot) -> None:
+    """Put ``env`` into the state ``snap`` (taken from an episode on the same terrain)."""
+    u = env.unwrapped
+    for b, (x, y, angle, vx, vy, omega) in zip((u.lander, u.legs[0], u.legs[1]), snap.bodies):
+        b.transform = ((x, y), angle)
+        b.linearVelocity = (vx, vy)
+        b.angularVelocity = omega
+        b.awake = True
+    u.legs[0].ground_contact, u.legs[1].ground_contact = snap.contacts
+    u.game_over = snap.game_over
+    u.prev_shaping = snap.prev_shaping
+    if snap.wind_idx is not None:
+        u.wind_idx, u.torque_idx = snap.wind_idx, snap.torque_idx
+    if isinstance(env, Simulator):
+        env.steps = snap.steps
+    else:
+        limit = _time_limit(env)
+        if limit is not None:
+            limit._elapsed_steps = snap.steps
+
+
+class Simulator:
+    """A private LunarLander on the terrain of episode ``seed``, with its own engine noise.
+
+    ``Simulator(seed, perturbation, rng)`` resets a new environment with the
+    episode's seed (same terrain, helipad and physics), then replaces its
+    random generator by ``rng`` (a ``np.random.Generator`` or a seed). Use
+    :meth:`restore` to jump to a real state, :meth:`step` to look ahead.
+    """
+
+    def __init__(self, seed: int, perturbation: Perturbation | Mapping | None = None,
+                 rng: np.random.Generator | int = 0):
+        self.env = make_env(perturbation).unwrapped
+        self.env.reset(seed=int(seed))
+        self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        self.env.np_random = self.rng       # the copies' own noise, never the real env's
+        self.steps = 0
+
+    @property
+    def unwrapped(self):
+        return self.env
+
+    def snapshot(self) -> Snapshot:
+        return snapshot(self)
+
+    def restore(self, snap: Snapshot) -> None:
+        restore(self, snap)
+
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool]:
+        """One step: ``(observation, reward, terminated, truncated)``; truncated at 1000 steps."""
+        obs, reward, terminated, _, _ = self.env.step(int(action))
+        self.steps += 1
+        return obs, float(reward), bool(terminated), (not terminated) and self.steps >= MAX_STEPS
+
+    def close(self) -> None:
+        self.env.close()
+
+
+# ------------------------------------------------------------ measurements
+
+def replay_drift(seed: int, actions: Sequence[int], perturbation: Perturbation | Mapping | None = None,
+                 start: int = 0) -> dict:
+    """Fly ``actions`` in a real episode, restore a copy at step ``start``, replay the rest.
+
+    The copy's engine noise is made equal to the real run's (its generator is
+    set to the real one's state at ``start``), so any difference is the
+    snapshot's, not the noise's. Returns the per-step maximum absolute
+    observation difference while both fly (index 0 is step ``start + 1``), the
+    step of the first leg contact in the real run (or None), and each run's end
+    step and final reward (the copy flies on with engines off after the
+    recorded actions, for at most 50 steps past the real end; None if it is
+    still flying then).
+    """
+    real = make_env(perturbation)
+    obs, _ = real.reset(seed=int(seed))
+    real_obs, ends = [], {}
+    actions = [int(a) for a in actions]
+    for t, a in enumerate(actions[:start]):
+        obs, _, term, trunc, _ = real.step(a)
+        if term or trunc:
+            raise ValueError(f"the episode ends at step {t + 1}, before start={start}")
+    snap = snapshot(real)
+    copy_rng = copy.deepcopy(real.unwrapped.np_random)
+    sim = Simulator(seed, perturbation, rng=copy_rng)
+    sim.restore(snap)
+    diffs, contact, end_real, end_copy = [], None, None, None
+    last = {}
+    for t in range(start + 1, MAX_STEPS + 1):
+        a = actions[t - 1] if t - 1 < len(actions) else 0   # past the recorded actions: engines off
+        if end_real is None:
+            o_real, r_real, term, trunc, _ = real.step(a)
+            if contact is None and (o_real[6] or o_real[7]):
+                contact = t
+            if term or trunc:
+                end_real, last["real"] = t, float(r_real)
+        if end_copy is None:
+            o_copy, r_copy, term_c, trunc_c = sim.step(a)
+            if term_c or trunc_c:
+                end_copy, last["copy"] = t, float(r_copy)
+        if end_real is None and end_copy is None:
+            diffs.append(float(np.max(np.abs(o_real - o_copy))))
+        if end_real is not None and (end_copy is not None or t - end_real >= 50):
+            break
+    real.close()
+    sim.close()
+    return {"diff": np.array(diffs), "first_contact": contact, "end_real": end_real,
+            "end_copy": end_copy, "final_real": last.get("real"), "final_copy": last.get("copy")}
+
+
+def deepcopy_fails(seed: int = 0) -> str:
+    """What happens when a reset LunarLander is deep-copied and stepped: the error's message."""
+    env = make_env()
+    env.reset(seed=int(seed))
+    clone = copy.deepcopy(env)
+    try:
+        clone.step(0)
+    except Exception as err:  # the copy was rebuilt from constructor arguments, never reset
+        return f"{type(err).__name__}: {err}"
+    finally:
+        env.close()
+    return ""
+
+
+def hover_policy(obs: np.ndarray, height: float = 0.7) -> np.ndarray:
+    """A hand-written controller that holds the lander near ``height`` above the pad
+    (Gymnasium's heuristic with a fixed hover target), as one-hot action scores:
+    free flight with no leg contact, for as long as one likes."""
+    obs = np.asarray(obs, dtype=np.float64)
+    out = np.zeros((len(obs), 4), dtype=np.float32)
+    for i, s in enumerate(obs):
+        angle_targ = np.clip(s[0] * 0.5 + s[2] * 1.0, -0.4, 0.4)
+        angle_todo = (angle_targ - s[4]) * 0.5 - s[5] * 1.0
+        hover_todo = (height - s[1]) * 0.5 - s[3] * 0.5
+        a = 0
+        if hover_todo > abs(angle_todo) and hover_todo > 0.05:
+            a = 2
+        elif angle_todo < -0.05:
+            a = 3
+        elif angle_todo > 0.05:
+            a = 1
+        out[i, a] = 1.0
+    return out

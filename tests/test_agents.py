@@ -1,0 +1,115 @@
+"""The registry of the course's agents: names, hooks for later chapters, cached evaluations."""
+
+import importlib.machinery
+import sys
+import types
+
+import numpy as np
+import pytest
+
+from lunarlab import agents
+from lunarlab.envs import Perturbation, dev_seeds
+from lunarlab.evaluate import evaluate
+from lunarlab.rollout import heuristic_policy
+
+SEEDS = dev_seeds(6)
+
+
+@pytest.fixture
+def tmp_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+def test_registry_names_every_agent_of_the_course_in_order():
+    assert list(agents.AGENTS) == ["heuristic", "expert", "bc", "dagger", "selfplay", "mcts-dagger", "mcts-net"]
+    assert {"heuristic", "expert", "bc", "dagger"} <= set(agents.available())
+    assert agents.spec("selfplay").provider == "lunarlab.selfplay"
+    assert agents.spec("mcts-net").provider == agents.spec("mcts-dagger").provider == "lunarlab.mcts"
+    labels = [s.label for s in agents.AGENTS.values()]
+    assert len(set(labels)) == len(labels)
+
+
+@pytest.mark.parametrize("bad", ["dqn", "DAgger", "", "mcts"])
+def test_unknown_names_list_the_allowed_ones(bad):
+    with pytest.raises(ValueError, match="allowed are heuristic, expert, bc, dagger, selfplay"):
+        agents.load(bad)
+
+
+def test_heuristic_costs_nothing_and_its_evaluation_is_cached(tmp_cache):
+    h = agents.load("heuristic")
+    assert h.cost == agents.TrainingCost() and h.label == "heuristic"
+    first = h.evaluate(SEEDS)
+    assert len(list(tmp_cache.glob("eval-heuristic-*.pt"))) == 1
+    again = h.evaluate(SEEDS)
+    direct = evaluate(heuristic_policy, "heuristic", SEEDS)
+    for r in (first, again):
+        assert r.seeds == tuple(SEEDS) and r.outcomes == direct.outcomes
+        np.testing.assert_allclose(r.returns, direct.returns)
+    windy = h.evaluate(SEEDS, {"wind_power": 10.0, "turbulence_power": 1.0})
+    assert windy.perturbation == Perturbation(wind_power=10.0, turbulence_power=1.0)
+    assert len(list(tmp_cache.glob("eval-heuristic-*.pt"))) == 2    # the condition is part of the key
+    assert not np.allclose(windy.returns, first.returns)
+
+
+@pytest.fixture
+def fake_provider(monkeypatch):
+    """A provider module for 'selfplay' and 'mcts-dagger' that flies the heuristic."""
+    calls = []
+
+    def planner_eval(seeds, perturbation):
+        calls.append(tuple(seeds))
+        return evaluate(heuristic_policy, "MCTS (DAgger prior)", seeds, perturbation)
+
+    def course_agent(name, progress=True):
+        if name == "selfplay":
+            return {"policy": heuristic_policy, "fingerprint": "fake-selfplay",
+                    "cost": {"env_steps": 1234, "expert_labels": 0, "minutes": 1.5}}
+        return {"policy": None, "fingerprint": "fake-planner", "cost": {"simulated_steps": 99},
+                "evaluate": planner_eval, "max_seeds": 3}
+
+    for module_name in ("lunarlab.selfplay", "lunarlab.mcts"):
+        module = types.ModuleType(module_name)
+        module.__spec__ = importlib.machinery.ModuleSpec(module_name, None)
+        module.course_agent = course_agent
+        monkeypatch.setitem(sys.modules, module_name, module)
+    return calls
+
+
+def test_a_provider_module_adds_its_agents(fake_provider, tmp_cache):
+    assert "selfplay" in agents.available() and "mcts-dagger" in agents.available()
+    sp = agents.load("selfplay")
+    assert sp.cost.env_steps == 1234 and sp.cost.minutes == 1.5 and sp.max_seeds is None
+    assert sp.evaluate(SEEDS).n == len(SEEDS)
+    planner = agents.load("mcts-dagger")
+    assert planner.cost.simulated_steps == 99
+    result = planner.evaluate(SEEDS)
+    assert result.seeds == tuple(SEEDS[:3]) and fake_provider == [tuple(SEEDS[:3])]
+    planner.evaluate(SEEDS)
+    assert len(fake_provider) == 1    # the second call is read from the cache
+
+
+def test_a_missing_provider_is_reported_with_what_is_available(monkeypatch):
+    missing = agents.AgentSpec("ghost", "ghost", "99-none", "nothing", provider="lunarlab.no_such_module")
+    monkeypatch.setitem(agents.AGENTS, "ghost", missing)
+    assert "ghost" not in agents.available()
+    with pytest.raises(agents.AgentUnavailable, match="lunarlab.no_such_module.*available now: heuristic"):
+        agents.load("ghost")
+
+
+def test_training_cost_rejects_unknown_fields():
+    with pytest.raises(ValueError, match="allowed are"):
+        agents.TrainingCost.from_mapping({"env_step": 3})
+    assert agents.TrainingCost.from_mapping({"upstream": ["expert"]}).upstream == ("expert",)
+
+
+def test_student_minutes_come_from_the_history_when_it_has_them():
+    assert agents._training_minutes("BC", None, None, {"wall_seconds": 90.0}) == pytest.approx(1.5)
+
+
+def test_seeds_for_respects_max_seeds():
+    spec = agents.AGENTS["heuristic"]
+    capped = agents.LoadedAgent(spec, heuristic_policy, "x", agents.TrainingCost(), max_seeds=2)
+    assert capped.seeds_for(SEEDS) == tuple(SEEDS[:2])
+    free = agents.LoadedAgent(spec, heuristic_policy, "x", agents.TrainingCost())
+    assert free.seeds_for(SEEDS) == tuple(SEEDS)

@@ -165,6 +165,31 @@ def check_aggregate(student: Callable) -> Verdict:
     return run_check("DAgger aggregation", student, cases, compare=same)
 
 
+def reference_noise_matched(config):
+    """The road's config with demonstrations as noisy as deployment."""
+    import dataclasses
+
+    return dataclasses.replace(config, demo_noise=config.test_noise, demo_spread=config.test_spread)
+
+
+def check_noise_matched(student: Callable) -> Verdict:
+    """Exercise 2b: a RoadConfig whose demonstrations use the deployment noise and spread,
+    every other field unchanged (the deployment settings themselves included)."""
+    import dataclasses
+
+    from .road import RoadConfig
+
+    configs = [RoadConfig(), RoadConfig(test_noise=0.03, test_spread=0.07, horizon=120),
+               RoadConfig(demo_noise=0.01, demo_spread=0.0, test_noise=0.05, test_spread=0.02,
+                          demo_episodes=5)]
+
+    def same(expected, actual):
+        return isinstance(actual, RoadConfig) and dataclasses.asdict(expected) == dataclasses.asdict(actual)
+
+    return run_check("noise-matched demonstrations", student,
+                     [((c,), reference_noise_matched(c)) for c in configs], compare=same)
+
+
 # ------------------------------------------------------------ chapter 4: behavioral cloning
 
 def check_cloning_loss(student: Callable) -> Verdict:

@@ -14,15 +14,16 @@ import numpy as np
 import seaborn as sns
 
 AGENT_COLORS = {
-    "expert": "#4c4c4c",
-    "heuristic": "#8172b3",
-    "random": "#c44e52",
+    "expert": "#4c72b0",        # every expert (the road's, the DQN expert): blue
     "BC": "#55a868",
     "DAgger": "#dd8452",
-    "DQN expert": "#4c72b0",
+    "heuristic": "#8172b3",
+    "random": "#8c8c8c",
     "self-play": "#937860",
     "MCTS": "#da8bc3",
 }
+ALIASES = {"DQN expert": "expert", "behavioral cloning": "BC"}
+NEUTRAL = "#333333"
 
 
 def set_style() -> None:
@@ -33,7 +34,19 @@ def set_style() -> None:
 
 
 def color(name: str) -> str:
-    return AGENT_COLORS.get(name, "#333333")
+    """The agent's colour, the same in every figure of the book.
+
+    Exact names first (``AGENT_COLORS``, then ``ALIASES``); otherwise the longest
+    agent name the label starts with, so "DAgger (seed 2)" or "BC, noisy demos"
+    keep their agent's colour. Anything else is drawn in a neutral dark grey.
+    """
+    name = ALIASES.get(name, name)
+    if name in AGENT_COLORS:
+        return AGENT_COLORS[name]
+    prefixes = [k for k in (*AGENT_COLORS, *ALIASES) if name.startswith(k)]
+    if prefixes:
+        return color(max(prefixes, key=len))
+    return NEUTRAL
 
 
 def data_gap(hours: Mapping[str, float], highlight: Sequence[str] = ()) -> plt.Figure:
@@ -41,7 +54,7 @@ def data_gap(hours: Mapping[str, float], highlight: Sequence[str] = ()) -> plt.F
     names = sorted(hours, key=hours.get)
     values = np.array([hours[n] for n in names])
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
-    colors = ["#c44e52" if n in highlight else "#4c72b0" for n in names]
+    colors = ["#c44e52" if n in highlight else "#7f7f7f" for n in names]
     ax.hlines(range(len(names)), 1, values, color=colors, lw=2.5)
     ax.scatter(values, range(len(names)), color=colors, s=70, zorder=3)
     for i, v in enumerate(values):
@@ -126,8 +139,9 @@ def road_experiment(result, shown: int = 8) -> plt.Figure:
 
 
 def horizon_sweep(horizons: Sequence[int], costs: Mapping[str, np.ndarray],
-                  bound: np.ndarray | None = None) -> plt.Figure:
-    """Measured cost (steps off the road) against horizon T, log-log, with the bound."""
+                  bounds: Mapping[str, np.ndarray] | None = None) -> plt.Figure:
+    """Measured cost (steps off the road) against horizon T, log-log, with the bounds
+    (``bounds[label]``: one value per horizon)."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
     horizons = np.asarray(horizons)
     for name, values in costs.items():
@@ -135,8 +149,8 @@ def horizon_sweep(horizons: Sequence[int], costs: Mapping[str, np.ndarray],
         mean = values.mean(axis=1)
         ax.errorbar(horizons, np.maximum(mean, 1e-2), yerr=values.std(axis=1), marker="o",
                     capsize=3, color=color(name), label=f"{name} (measured)")
-    if bound is not None:
-        ax.plot(horizons, bound, "k--", label=r"bound $\varepsilon\,T(T+1)/2$")
+    for (label, values), style in zip((bounds or {}).items(), ("--", "-.", ":")):
+        ax.plot(horizons, values, style, color="black", label=label)
     ref = costs["BC"].mean(axis=1)[-1] * (horizons / horizons[-1])
     ax.plot(horizons, ref, ":", color="gray", label="linear growth (reference)")
     ax.set_xscale("log")
@@ -163,10 +177,10 @@ def dqn_training_curve(history: Mapping, window: int = 50, solved: float = 200.0
                 label=f"mean of the last {window} episodes")
     if history.get("val_steps"):
         vs, vm, vsd = (np.asarray(history[k], dtype=float) for k in ("val_steps", "val_mean", "val_std"))
-        ax.errorbar(vs, vm, yerr=vsd, fmt="o", color="#dd8452", ms=5, capsize=3,
+        ax.errorbar(vs, vm, yerr=vsd, fmt="o", color="black", ms=5, capsize=3,
                     label="validation (greedy, mean $\\pm$ std)")
         if "best_step" in history:
-            ax.axvline(history["best_step"], color="#dd8452", ls=":", lw=1.5, label="kept checkpoint")
+            ax.axvline(history["best_step"], color="black", ls=":", lw=1.5, label="kept checkpoint")
     ax.axhline(solved, color="black", ls="--", lw=1, label=f"solved ({solved:.0f})")
     ax.set_ylim(max(-400, np.percentile(returns, 1) - 20), 330)
     ax.set_xlabel("environment steps")

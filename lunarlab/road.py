@@ -185,22 +185,53 @@ def run_experiment(seed: int = 7, config: RoadConfig = RoadConfig(),
 
 def horizon_sweep(horizons, seeds, config: RoadConfig = RoadConfig()) -> dict:
     """Run the experiment for each horizon and seed; cost (steps off the road) per
-    policy as arrays of shape (len(horizons), len(seeds)), plus the per-step
-    disagreement of BC with the expert on the expert's states (tolerance = noise)."""
+    policy as arrays of shape (len(horizons), len(seeds)), plus BC's disagreement
+    with the expert on the expert's deployment states (tolerance = test noise):
+    pooled over all steps (``epsilon``) and the largest per-step share
+    (``epsilon_max``, the theorem's premise)."""
     costs = {name: np.zeros((len(horizons), len(seeds))) for name in ("BC", "DAgger", "expert")}
     eps = np.zeros((len(horizons), len(seeds)))
+    eps_max = np.zeros((len(horizons), len(seeds)))
     for i, T in enumerate(horizons):
         for j, seed in enumerate(seeds):
             result = run_experiment(seed, dataclasses.replace(config, horizon=int(T)))
             for name in costs:
                 costs[name][i, j] = result.cost(name)
-            road = Road(result.config)
-            eps[i, j] = disagreement(road, result.bc, result.states["expert"].reshape(-1, 2),
-                                     tol=config.test_noise)
-    return {"horizons": np.asarray(horizons), "costs": costs, "epsilon": eps}
+            per_step = disagreement_per_step(Road(result.config), result.bc,
+                                             result.states["expert"], tol=config.test_noise)
+            eps[i, j], eps_max[i, j] = per_step.mean(), per_step.max()
+    return {"horizons": np.asarray(horizons), "costs": costs, "epsilon": eps,
+            "epsilon_max": eps_max}
 
 
 def disagreement(road: Road, learner: Policy, states, tol: float) -> float:
     """Share of ``states`` where the learner's move differs from the expert's by more than ``tol``."""
+    return float(disagreement_by_state(road, learner, states, tol).mean())
+
+
+def disagreement_per_step(road: Road, learner: Policy, states, tol: float) -> np.ndarray:
+    """For states of shape (episodes, T, 2): the share of episodes, at each step t,
+    where the learner's move differs from the expert's by more than ``tol``."""
+    states = np.asarray(states)
+    flat = disagreement_by_state(road, learner, states.reshape(-1, 2), tol)
+    return flat.reshape(states.shape[:2]).mean(axis=0)
+
+
+def disagreement_by_state(road: Road, learner: Policy, states, tol: float) -> np.ndarray:
+    """1.0 where the learner's move differs from the expert's by more than ``tol``, else 0.0."""
     diffs = np.array([abs(learner(x, y) - road.expert(x, y)) for x, y in states])
-    return float((diffs > tol).mean())
+    return (diffs > tol).astype(float)
+
+
+def pooled_bound(expert_cost: float, epsilon: float, horizon) -> np.ndarray:
+    """The bound that a disagreement rate pooled over all T steps supports:
+    J* + epsilon * T^2 (the per-step shares may be uneven; only their mean is known)."""
+    T = np.asarray(horizon, dtype=float)
+    return expert_cost + np.asarray(epsilon) * T ** 2
+
+
+def per_step_bound(expert_cost: float, epsilon_max: float, horizon) -> np.ndarray:
+    """Ross and Bagnell's bound, for a disagreement rate of at most epsilon_max at
+    every step: J* + epsilon_max * T (T + 1) / 2."""
+    T = np.asarray(horizon, dtype=float)
+    return expert_cost + np.asarray(epsilon_max) * T * (T + 1) / 2

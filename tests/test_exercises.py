@@ -79,3 +79,23 @@ def test_disagreement_over_time_check():
     for fn in (over_all_episodes, agreement_instead):
         with pytest.raises(ExerciseFailed, match="expected"):
             exercises.check_disagreement_over_time(fn)
+
+
+def test_noise_matched_check():
+    import dataclasses
+
+    assert exercises.check_noise_matched(exercises.reference_noise_matched)
+    assert not exercises.check_noise_matched(stub)
+    wrong = {
+        "noise only": lambda c: dataclasses.replace(c, demo_noise=c.test_noise),
+        "spread only": lambda c: dataclasses.replace(c, demo_spread=c.test_spread),
+        "deployment made clean instead": lambda c: dataclasses.replace(
+            c, test_noise=c.demo_noise, test_spread=c.demo_spread),
+        "hard-coded default noise": lambda c: dataclasses.replace(c, demo_noise=0.02, demo_spread=0.05),
+        "a dict": lambda c: {**dataclasses.asdict(c), "demo_noise": c.test_noise,
+                             "demo_spread": c.test_spread},
+        "the config unchanged": lambda c: c,
+    }
+    for name, fn in wrong.items():
+        with pytest.raises(ExerciseFailed, match="expected"):
+            exercises.check_noise_matched(fn)

@@ -40,3 +40,25 @@ def test_bad_config():
         road.RoadConfig(horizon=0)
     with pytest.raises(ValueError, match="test_episodes"):
         road.RoadConfig(test_episodes=0)
+
+
+def test_per_step_disagreement_and_the_two_bounds():
+    world = road.Road()
+    # two episodes of three steps; the learner is off by 0.1 wherever y > 0
+    states = np.array([[[0.0, 1.0], [0.1, -1.0], [0.2, 1.0]],
+                       [[0.0, -1.0], [0.1, -1.0], [0.2, 1.0]]])
+    learner = lambda x, y: world.expert(x, y) + (0.1 if y > 0 else 0.0)
+    np.testing.assert_allclose(road.disagreement_per_step(world, learner, states, tol=0.05), [0.5, 0, 1])
+    assert road.disagreement(world, learner, states.reshape(-1, 2), tol=0.05) == 0.5
+    assert road.disagreement_per_step(world, learner, states, tol=0.2).max() == 0
+    np.testing.assert_allclose(road.pooled_bound(1.0, 0.5, [3, 10]), [5.5, 51.0])
+    np.testing.assert_allclose(road.per_step_bound(1.0, 1.0, [3, 10]), [7.0, 56.0])
+
+
+def test_noise_matched_demonstrations_keep_bc_on_the_road():
+    import dataclasses
+
+    c = road.RoadConfig()
+    result = road.run_experiment(7, dataclasses.replace(c, demo_noise=c.test_noise,
+                                                        demo_spread=c.test_spread))
+    assert result.final_off_road("BC") <= 2, result.summary()

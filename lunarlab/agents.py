@@ -266,3 +266,25 @@ def evaluate_agent(agent: LoadedAgent, seeds: Sequence[int] = EVAL_SEEDS,
     return EvalResult(name=agent.label, seeds=seeds, returns=np.asarray(stored["returns"], dtype=np.float64),
                       outcomes=tuple(stored["outcomes"]), lengths=np.asarray(stored["lengths"]),
                       perturbation=condition)
+
+
+# ------------------------------------------------------------ the reward table with training costs
+
+COST_COLUMNS = {"env_steps": "env steps", "expert_labels": "expert labels",
+                "simulated_steps": "simulated steps", "minutes": "training minutes"}
+
+
+def comparison_table(loaded: Sequence[LoadedAgent], results: Sequence[EvalResult]):
+    """:func:`lunarlab.evaluate.reward_table` of ``results`` (one per agent, same order), with
+    each agent's training cost beside it. A student's cost is its own (the expert's is the
+    expert's row)."""
+    from .evaluate import reward_table
+
+    if len(loaded) != len(results):
+        raise ValueError(f"need one result per agent: {len(loaded)} agents, {len(results)} results")
+    table = reward_table(results)
+    for field, column in COST_COLUMNS.items():
+        values = [getattr(a.cost, field) for a in loaded]
+        table[column] = [round(v, 1) for v in values] if field == "minutes" else [int(v) for v in values]
+    table["trained from"] = [", ".join(AGENTS[u].label for u in a.cost.upstream) or "-" for a in loaded]
+    return table

@@ -56,6 +56,7 @@ class MCTSConfig:
     reuse: bool = True             # keep the subtree under the action taken
     root_noise: float = 0.0        # share of Dirichlet noise mixed into the root priors (self-play)
     dirichlet_alpha: float = 0.5
+    solver_iterations: tuple[int, int] = (15, 5)  # Box2D's in free flight (the full 180, 60 near the ground)
     seed: int = 0                  # the simulators' own noise, and the Dirichlet draws
 
     def __post_init__(self):
@@ -72,6 +73,8 @@ class MCTSConfig:
             raise ValueError(f"leaf_value must be 'rollout' or 'value', got {self.leaf_value!r}")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"gamma must lie in (0, 1], got {self.gamma}")
+        if len(self.solver_iterations) != 2 or min(self.solver_iterations) < 1:
+            raise ValueError(f"solver_iterations are two counts >= 1, got {self.solver_iterations}")
         if not 0.0 <= self.root_noise < 1.0:
             raise ValueError(f"root_noise must lie in [0, 1), got {self.root_noise}")
 
@@ -200,7 +203,8 @@ class _Tree:
             real = make_env(perturbation)
             obs, _ = real.reset(seed=int(seed))
         self.real = real
-        self.sim = Simulator(seed, perturbation, rng=np.random.default_rng([config.seed, int(seed)]))
+        self.sim = Simulator(seed, perturbation, rng=np.random.default_rng([config.seed, int(seed)]),
+                             iterations=config.solver_iterations)
         self.obs = obs
         self.root: Node | None = None
         self.bounds = MinMax()

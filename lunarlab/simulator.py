@@ -31,12 +31,18 @@ world's future noise by sharing its RNG state.
 from __future__ import annotations
 
 import copy
+import math
 from typing import Mapping, NamedTuple, Sequence
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.box2d import lunar_lander as _ll
 
 from .envs import MAX_STEPS, Perturbation, make_env
+
+
+SOLVER_ITERATIONS = (6 * 30, 2 * 30)   # LunarLander's Box2D velocity and position iterations
+SETTLE_STEPS = 30    # the legs swing onto their joint limits after reset: the full solver until then
 
 
 class Snapshot(NamedTuple):
@@ -109,10 +115,20 @@ class Simulator:
     episode's seed (same terrain, helipad and physics), then replaces its
     random generator by ``rng`` (a ``np.random.Generator`` or a seed). Use
     :meth:`restore` to jump to a real state, :meth:`step` to look ahead.
+
+    ``iterations``: Box2D's (velocity, position) solver iterations per step.
+    LunarLander uses (180, 60), and they cost most of a step's time; a planner
+    may trade some accuracy for speed with fewer. They are used only in free
+    flight: for the first ``SETTLE_STEPS`` steps (the legs swing onto their
+    joint limits) and whenever a body is near the ground (it has a contact
+    candidate) the full solver runs. :func:`replay_drift` measures the cost.
     """
 
     def __init__(self, seed: int, perturbation: Perturbation | Mapping | None = None,
-                 rng: np.random.Generator | int = 0):
+                 rng: np.random.Generator | int = 0, iterations: tuple[int, int] = SOLVER_ITERATIONS):
+        if len(iterations) != 2 or min(int(i) for i in iterations) < 1:
+            raise ValueError(f"iterations are (velocity, position) solver iterations >= 1, got {iterations}")
+        self.iterations = (int(iterations[0]), int(iterations[1]))
         self.env = make_env(perturbation).unwrapped
         self.env.reset(seed=int(seed))
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
@@ -130,10 +146,70 @@ class Simulator:
         restore(self, snap)
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool]:
-        """One step: ``(observation, reward, terminated, truncated)``; truncated at 1000 steps."""
-        obs, reward, terminated, _, _ = self.env.step(int(action))
+        """One step: ``(observation, reward, terminated, truncated)``; truncated at 1000 steps.
+
+        The same physics as Gymnasium's ``LunarLander.step`` (discrete actions, no
+        rendering), written without its per-step checks and numpy scalar work, so
+        that a planner's lookahead runs about three times faster. The replay
+        tests hold it to the real environment's trajectory.
+        """
+        u, action = self.env, int(action)
+        lander, legs = u.lander, u.legs
+        if u.enable_wind and not (legs[0].ground_contact or legs[1].ground_contact):
+            k = u.wind_idx
+            lander.ApplyForceToCenter((math.tanh(math.sin(0.02 * k) + math.sin(math.pi * 0.01 * k))
+                                       * u.wind_power, 0.0), True)
+            u.wind_idx = k + 1
+            k = u.torque_idx
+            lander.ApplyTorque(math.tanh(math.sin(0.02 * k) + math.sin(math.pi * 0.01 * k))
+                               * u.turbulence_power, True)
+            u.torque_idx = k + 1
+        if not 0 <= action < 4:
+            raise ValueError(f"action must be 0, 1, 2 or 3, got {action}")
+        tip = (math.sin(lander.angle), math.cos(lander.angle))
+        side = (-tip[1], tip[0])
+        d0, d1 = (-1.0 + 2.0 * self.rng.random(2)) / _ll.SCALE      # the engine's dispersion
+        d0, d1 = float(d0), float(d1)
+        px, py = lander.position
+        m_power = s_power = 0.0
+        if action == 2:
+            m_power = 1.0
+            ox = tip[0] * (_ll.MAIN_ENGINE_Y_LOCATION / _ll.SCALE + 2 * d0) + side[0] * d1
+            oy = -tip[1] * (_ll.MAIN_ENGINE_Y_LOCATION / _ll.SCALE + 2 * d0) - side[1] * d1
+            lander.ApplyLinearImpulse((-ox * _ll.MAIN_ENGINE_POWER, -oy * _ll.MAIN_ENGINE_POWER),
+                                      (px + ox, py + oy), True)
+        elif action in (1, 3):
+            s_power, direction = 1.0, action - 2
+            away = 3 * d1 + direction * _ll.SIDE_ENGINE_AWAY / _ll.SCALE
+            ox = tip[0] * d0 + side[0] * away
+            oy = -tip[1] * d0 - side[1] * away
+            pos = (px + ox - tip[0] * 17 / _ll.SCALE, py + oy + tip[1] * _ll.SIDE_ENGINE_HEIGHT / _ll.SCALE)
+            lander.ApplyLinearImpulse((-ox * _ll.SIDE_ENGINE_POWER, -oy * _ll.SIDE_ENGINE_POWER), pos, True)
+        if (self.iterations == SOLVER_ITERATIONS or self.steps < SETTLE_STEPS
+                or legs[0].contacts or legs[1].contacts or lander.contacts):
+            u.world.Step(1.0 / _ll.FPS, *SOLVER_ITERATIONS)   # legs settling, or near the ground
+        else:
+            u.world.Step(1.0 / _ll.FPS, *self.iterations)
+        pos, vel = lander.position, lander.linearVelocity
+        w, h = _ll.VIEWPORT_W / _ll.SCALE / 2, _ll.VIEWPORT_H / _ll.SCALE / 2
+        state = [(pos.x - w) / w, (pos.y - (u.helipad_y + _ll.LEG_DOWN / _ll.SCALE)) / h,
+                 vel.x * w / _ll.FPS, vel.y * h / _ll.FPS, lander.angle,
+                 20.0 * lander.angularVelocity / _ll.FPS,
+                 1.0 if legs[0].ground_contact else 0.0, 1.0 if legs[1].ground_contact else 0.0]
+        shaping = (-100 * math.sqrt(state[0] * state[0] + state[1] * state[1])
+                   - 100 * math.sqrt(state[2] * state[2] + state[3] * state[3])
+                   - 100 * abs(state[4]) + 10 * state[6] + 10 * state[7])
+        reward = shaping - u.prev_shaping if u.prev_shaping is not None else 0.0
+        u.prev_shaping = shaping
+        reward -= m_power * 0.30 + s_power * 0.03
+        terminated = False
+        if u.game_over or abs(state[0]) >= 1.0:
+            terminated, reward = True, -100.0
+        if not lander.awake:
+            terminated, reward = True, 100.0
         self.steps += 1
-        return obs, float(reward), bool(terminated), (not terminated) and self.steps >= MAX_STEPS
+        return (np.array(state, dtype=np.float32), float(reward), terminated,
+                (not terminated) and self.steps >= MAX_STEPS)
 
     def close(self) -> None:
         self.env.close()
@@ -142,7 +218,7 @@ class Simulator:
 # ------------------------------------------------------------ measurements
 
 def replay_drift(seed: int, actions: Sequence[int], perturbation: Perturbation | Mapping | None = None,
-                 start: int = 0) -> dict:
+                 start: int = 0, iterations: tuple[int, int] = SOLVER_ITERATIONS) -> dict:
     """Fly ``actions`` in a real episode, restore a copy at step ``start``, replay the rest.
 
     The copy's engine noise is made equal to the real run's (its generator is
@@ -164,7 +240,7 @@ def replay_drift(seed: int, actions: Sequence[int], perturbation: Perturbation |
             raise ValueError(f"the episode ends at step {t + 1}, before start={start}")
     snap = snapshot(real)
     copy_rng = copy.deepcopy(real.unwrapped.np_random)
-    sim = Simulator(seed, perturbation, rng=copy_rng)
+    sim = Simulator(seed, perturbation, rng=copy_rng, iterations=iterations)
     sim.restore(snap)
     diffs, contact, end_real, end_copy = [], None, None, None
     last = {}

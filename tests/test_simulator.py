@@ -3,29 +3,31 @@ import pytest
 
 from lunarlab.envs import MAX_STEPS, Perturbation, make_env, training_seeds
 from lunarlab.rollout import heuristic_policy, run_episode
-from lunarlab.simulator import (Simulator, deepcopy_fails, hover_policy, replay_drift, restore,
+from lunarlab.simulator import (SOLVER_ITERATIONS, Simulator, deepcopy_fails, hover_policy, replay_drift, restore,
                                 snapshot)
 
 WINDY = Perturbation(wind_power=10.0, turbulence_power=1.0)
 
 
-@pytest.mark.parametrize("perturbation", [None, WINDY], ids=["calm", "wind-turbulence"])
-def test_free_flight_replay_matches_for_300_steps_on_20_seeds(perturbation):
+@pytest.mark.parametrize("perturbation,iterations", [(None, SOLVER_ITERATIONS), (WINDY, SOLVER_ITERATIONS),
+                                                    (None, (15, 5))], ids=["calm", "wind-turbulence", "fast-solver"])
+def test_free_flight_replay_matches_for_300_steps_on_20_seeds(perturbation, iterations):
     worst = []
     for seed in training_seeds(20):
         episode = run_episode(hover_policy, seed, perturbation=perturbation, max_steps=360)
         assert len(episode) == 360 and not episode.observations[:, 6:].any(), "the hover must stay airborne"
-        drift = replay_drift(seed, episode.actions, perturbation, start=50)
+        drift = replay_drift(seed, episode.actions, perturbation, start=50, iterations=iterations)
         assert len(drift["diff"]) >= 300
         worst.append(drift["diff"][:300].max())
     assert max(worst) < 1e-3, worst
 
 
-def test_contact_drift_is_measured_and_landings_keep_their_outcome():
+@pytest.mark.parametrize("iterations", [SOLVER_ITERATIONS, (15, 5)], ids=["full-solver", "fast-solver"])
+def test_contact_drift_is_measured_and_landings_keep_their_outcome(iterations):
     reports = []
     for seed in training_seeds(8):
         episode = run_episode(heuristic_policy, seed)
-        drift = replay_drift(seed, episode.actions, start=10)
+        drift = replay_drift(seed, episode.actions, start=10, iterations=iterations)
         contact = drift["first_contact"]
         assert contact is not None, "the heuristic lands, so a leg touches"
         before = drift["diff"][: contact - 11]
@@ -81,6 +83,11 @@ def test_simulator_noise_is_its_own():
     sim.restore(snap)
     c = np.array([sim.step(2)[0] for _ in range(30)])
     assert not np.array_equal(a, c), "another generator draws other engine noise"
+
+
+def test_simulator_rejects_bad_iterations():
+    with pytest.raises(ValueError, match="iterations"):
+        Simulator(1, iterations=(0, 5))
 
 
 def test_snapshot_needs_a_reset_env_and_deepcopy_is_no_copy():

@@ -323,6 +323,13 @@ def safety_cost(next_obs: np.ndarray) -> np.ndarray:
     return low * np.maximum(speed - 0.5, 0.0) + np.maximum(np.abs(obs[:, 4]) - 0.4, 0.0)
 
 
+def kl_to_previous(previous_logits: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
+    """Mean over states of KL(previous || current) between the two softmax policies:
+    large where the current policy drops actions the previous one took."""
+    log_prev = F.log_softmax(previous_logits, dim=1)
+    return (log_prev.exp() * (log_prev - F.log_softmax(logits, dim=1))).sum(dim=1).mean()
+
+
 def multi_objective_loss(net: SelfPlayNet, target: SelfPlayNet, previous: SelfPlayNet, batch, demo,
                          cfg: SelfPlayConfig) -> tuple[torch.Tensor, dict[str, float]]:
     """The weighted sum of the five terms, and each term's value (for the history).
@@ -343,8 +350,8 @@ def multi_objective_loss(net: SelfPlayNet, target: SelfPlayNet, previous: SelfPl
     ce = F.cross_entropy(net.policy(demo[0]), demo[1])
     # KL(previous || current) on the replayed states
     with torch.no_grad():
-        log_prev = F.log_softmax(previous.policy(obs), dim=1)
-    kl = (log_prev.exp() * (log_prev - log_pi)).sum(dim=1).mean()
+        previous_logits = previous.policy(obs)
+    kl = kl_to_previous(previous_logits, logits)
     # safety: push down the probability of actions taken just before a crash
     p_taken = pi.gather(1, action.unsqueeze(1)).squeeze(1)
     safety = -(torch.log1p(-p_taken.clamp(max=1 - 1e-4)) * danger).sum() / danger.sum().clamp(min=1.0)
@@ -409,7 +416,7 @@ def train_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig =
     kind_losses = {k: [] for k in CONDITION_KINDS}
 
     history: dict[str, Any] = {
-        "temperature": temperature, "loss_steps": [], **{f"loss {t}": [] for t in LOSS_TERMS},
+        "temperature": temperature, "demo_states": len(demo), "loss_steps": [], **{f"loss {t}": [] for t in LOSS_TERMS},
         "generation": [0], "gate_share": [float("nan")], "accepted": [True],
         "gate_mean": [float(champion_gate.mean())], "validation_mean": [],
         "opponent_counts": [], "kind_counts": [], "episode_returns": [], "episode_wins": []}
@@ -580,3 +587,20 @@ def load_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig = 
                       code=[this_module, dqn, imitation])
     league = [load_agent(sd) for sd in artifact["league"]]
     return load_agent(artifact["state_dict"]), artifact["history"], league
+
+
+def course_agent(name: str, progress: bool = True) -> dict:
+    """The registry's hook (``lunarlab.agents``): chapter 6's self-play agent."""
+    from .artifacts import fingerprint
+    from .dqn import load_expert
+    from .imitation import ImitationConfig, train_student
+
+    if name != "selfplay":
+        raise ValueError(f"lunarlab.selfplay provides the agent 'selfplay', not {name!r}")
+    expert, _ = load_expert(progress=progress)
+    start, _ = train_student("DAgger", expert, ImitationConfig(demo_episodes=20, dagger_iterations=5,
+                                                               dagger_episodes=10))
+    agent, history, _ = load_selfplay(start, expert, SelfPlayConfig(), progress=progress)
+    return {"policy": agent, "fingerprint": fingerprint(agent),
+            "cost": {"env_steps": int(history["env_steps"]), "expert_labels": int(history["demo_states"]),
+                     "simulated_steps": 0, "minutes": float(history["wall_seconds"]) / 60}}

@@ -157,3 +157,38 @@ def test_no_competition_plays_no_opponents():
     cfg = dataclasses.replace(TINY.without("competition"), generations=1)
     h = selfplay.train_selfplay(start, expert, cfg, progress=False)["history"]
     assert sum(h["opponent_counts"][0]) == 0 and h["episode_wins"] == []
+
+
+def test_exercise_checks_reject_known_wrong_answers():
+    import torch.nn.functional as F
+
+    from lunarlab import exercises
+
+    def stub(*args):
+        raise NotImplementedError
+
+    assert exercises.check_pfsp_weights(selfplay.pfsp_weights)
+    assert not exercises.check_pfsp_weights(stub)
+    wrong_pfsp = [lambda p: np.ones_like(p) / len(p),                        # uniform
+                  lambda p: (1 - p) / (1 - p).sum(),                          # hardest opponents only
+                  lambda p: p * (1 - p) + 0.02,                               # not normalised
+                  lambda p: (p * (1 - p)) / (p * (1 - p)).sum()]              # no floor (and 0/0)
+    for fn in wrong_pfsp:
+        with pytest.raises(exercises.ExerciseFailed):
+            exercises.check_pfsp_weights(fn)
+    assert exercises.check_kl_to_previous(selfplay.kl_to_previous)
+    assert not exercises.check_kl_to_previous(stub)
+
+    def reversed_kl(prev, cur):
+        return selfplay.kl_to_previous(cur, prev)
+
+    def summed(prev, cur):
+        lp = F.log_softmax(prev, 1)
+        return (lp.exp() * (lp - F.log_softmax(cur, 1))).sum()
+
+    def on_logits(prev, cur):
+        return (prev.softmax(1) * (prev - cur)).sum(1).mean()
+
+    for fn in (reversed_kl, summed, on_logits):
+        with pytest.raises(exercises.ExerciseFailed):
+            exercises.check_kl_to_previous(fn)

@@ -1,0 +1,93 @@
+"""Self-play over training seeds, and the ablations (one component off at a time).
+
+    OMP_NUM_THREADS=1 python benchmarks/selfplay.py                         # training seeds 0 1 2
+    OMP_NUM_THREADS=1 python benchmarks/selfplay.py --seeds 0 --ablations   # + every ablation row, seed 0
+    OMP_NUM_THREADS=1 python benchmarks/selfplay.py --seeds 0 --ablations "kl and gate" "td loss"
+
+Every agent starts from chapter 5's DAgger student and is scored on development
+seeds (``DEV_SEEDS``, 100 by default) under every condition of the robustness
+suite and under nominal physics, with the evaluation seeds locked. Per row:
+the suite's mean paired difference to the start and to the expert (with the
+bootstrap 95% CI), failures (crashed + hovered) summed over the suite, the
+nominal difference to the start and the nominal failures, the training
+minutes, and whether the issue's bar holds:
+
+* suite: >= +20 against both the start and the expert with the CI above 0,
+  and at most half the expert's failures;
+* nominal: mean >= the start's - 3, failures <= the start's + 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+import lunarlab  # noqa: F401  (one torch thread)
+from lunarlab.dqn import load_expert
+from lunarlab.envs import dev_seeds, eval_seeds_locked
+from lunarlab.evaluate import compare, evaluate, evaluate_suite
+from lunarlab.imitation import ImitationConfig, train_student
+from lunarlab.selfplay import ABLATIONS, SelfPlayConfig, load_selfplay
+
+DAGGER = ImitationConfig(demo_episodes=20, dagger_iterations=5, dagger_episodes=10)
+
+
+def bar_row(name: str, agent, refs: dict, seeds, minutes: float) -> dict:
+    """Score ``agent`` and compare it with the start and the expert, seed by seed."""
+    suite = evaluate_suite(agent, name, seeds)
+    nominal = evaluate(agent, name, seeds)
+    vs_start, vs_expert = compare(suite, refs["start suite"]), compare(suite, refs["expert suite"])
+    nominal_vs_start = compare(nominal, refs["start nominal"])
+    fails = sum(r.failures for r in suite.values())
+    expert_fails = sum(r.failures for r in refs["expert suite"].values())
+    suite_ok = (vs_start.mean >= 20 and vs_start.ci[0] > 0 and vs_expert.mean >= 20 and vs_expert.ci[0] > 0
+                and fails <= expert_fails / 2)
+    nominal_ok = nominal_vs_start.mean >= -3 and nominal.failures <= refs["start nominal"].failures + 1
+    return {"agent": name, "suite vs start": round(vs_start.mean, 1),
+            "ci": [round(x, 1) for x in vs_start.ci], "suite vs expert": round(vs_expert.mean, 1),
+            "ci expert": [round(x, 1) for x in vs_expert.ci], "suite failures": fails,
+            "expert suite failures": expert_fails, "nominal vs start": round(nominal_vs_start.mean, 1),
+            "nominal failures": nominal.failures, "start nominal failures": refs["start nominal"].failures,
+            "suite mean": round(sum(r.mean for r in suite.values()) / len(suite), 1),
+            "minutes": round(minutes, 2), "suite bar": suite_ok, "nominal bar": nominal_ok}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="self-play training seeds")
+    parser.add_argument("--ablations", nargs="*", default=None,
+                        help=f"components to switch off, one row each (none given: all of {list(ABLATIONS)})")
+    parser.add_argument("--episodes", type=int, default=100, help="development seeds per condition")
+    args = parser.parse_args()
+    with eval_seeds_locked():
+        run(args)
+
+
+def run(args) -> None:
+    expert, _ = load_expert(progress=False)
+    start, _ = train_student("DAgger", expert, DAGGER)
+    seeds = dev_seeds(args.episodes)
+    refs = {"start suite": evaluate_suite(start, "DAgger", seeds), "start nominal": evaluate(start, "DAgger", seeds),
+            "expert suite": evaluate_suite(expert, "expert", seeds)}
+    for name in ("start", "expert"):
+        suite = refs[f"{name} suite"]
+        print(json.dumps({"agent": name, "suite mean": round(sum(r.mean for r in suite.values()) / len(suite), 1),
+                          "suite failures": sum(r.failures for r in suite.values()),
+                          "per condition": {c: round(r.mean, 1) for c, r in suite.items()}}), flush=True)
+    base = SelfPlayConfig()
+    for seed in args.seeds:
+        cfg = dataclasses.replace(base, seed=seed)
+        agent, history, _ = load_selfplay(start, expert, cfg, progress=True)
+        print(json.dumps(bar_row(f"self-play seed {seed}", agent, refs, seeds, history["wall_seconds"] / 60)),
+              flush=True)
+    if args.ablations is not None:
+        for component in args.ablations or list(ABLATIONS):
+            cfg = dataclasses.replace(base.without(component), seed=args.seeds[0])
+            agent, history, _ = load_selfplay(start, expert, cfg, progress=True)
+            print(json.dumps(bar_row(f"no {component} (seed {args.seeds[0]})", agent, refs, seeds,
+                                     history["wall_seconds"] / 60)), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -5,9 +5,9 @@
 
 Every student has chapter 5's configuration (20 demonstrations, 5 rounds of
 10 labelled student episodes), its own torch seed, and learns from the seed-0
-expert. Each is scored on development seeds from the training range (90000
-up, 300 by default), never on the held-out evaluation seeds, so that choices
-made from this table do not leak into the book's numbers. What separates the
+expert. Each is scored on development seeds (``DEV_SEEDS``, 300 by default)
+with the evaluation seeds locked, so that choices made from this table do not
+leak into the book's numbers. What separates the
 recipes is the failed flights (crashes plus hovers to the time limit): one
 among a hundred flights is enough to double a student's standard deviation.
 """
@@ -20,9 +20,14 @@ import json
 
 import lunarlab  # noqa: F401  (one torch thread)
 from lunarlab.dqn import load_expert
-from lunarlab.envs import training_seeds
+from lunarlab.envs import dev_seeds, eval_seeds_locked
 from lunarlab.evaluate import evaluate
 from lunarlab.imitation import ImitationConfig, train_student
+
+
+def score_seeds(episodes: int) -> list[int]:
+    """The development seeds every student is scored on."""
+    return dev_seeds(episodes)
 
 
 def main() -> None:
@@ -34,8 +39,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=300, help="development seeds per student")
     args = parser.parse_args()
 
+    with eval_seeds_locked():
+        run(args)
+
+
+def run(args) -> None:
     expert, _ = load_expert(progress=False)
-    dev = training_seeds(args.episodes, 90_000)
+    dev = score_seeds(args.episodes)
     print(json.dumps(evaluate(expert, "expert", seeds=dev).row()), flush=True)
     recipes = [("BC", "BC", ImitationConfig(demo_episodes=20, dagger_iterations=0))] if args.bc else []
     recipes += [("DAgger", f"DAgger, rollout noise {noise}",

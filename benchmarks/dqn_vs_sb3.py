@@ -6,7 +6,8 @@
 
 Both agents train in this one process, one after the other, on one torch
 thread, for the same number of environment steps, and are scored by the same
-protocol (``lunarlab.evaluate.evaluate``, greedy, the held-out seeds).
+protocol (``lunarlab.evaluate.evaluate``, greedy) on 100 development seeds,
+with the evaluation seeds locked, and paired seed by seed.
 SB3 is a benchmark-only dependency: the library and the book never import it.
 """
 
@@ -22,8 +23,8 @@ import torch
 
 import lunarlab  # noqa: F401  (one torch thread)
 from lunarlab.dqn import DQNConfig, load_state, make_q_net, train_dqn
-from lunarlab.envs import ENV_ID
-from lunarlab.evaluate import evaluate
+from lunarlab.envs import ENV_ID, dev_seeds, eval_seeds_locked
+from lunarlab.evaluate import compare, evaluate
 
 # rl-baselines3-zoo, hyperparams/dqn.yml, LunarLander-v2/v3 (n_timesteps 1e5 there)
 ZOO_LUNARLANDER = dict(learning_rate=6.3e-4, batch_size=128, buffer_size=50_000, learning_starts=0,
@@ -64,11 +65,16 @@ def main() -> None:
                         help="environment steps for both agents")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
+    with eval_seeds_locked():
+        run(args)
 
+
+def run(args) -> None:
+    seeds = dev_seeds(100)
     ours, ours_wall = train_ours(args.steps, args.seed)
-    ours_eval = evaluate(ours, "our Double DQN")
+    ours_eval = evaluate(ours, "our Double DQN", seeds=seeds)
     sb3, sb3_wall = train_sb3(args.steps, args.seed)
-    sb3_eval = evaluate(sb3, "SB3 DQN (RL Zoo settings)")
+    sb3_eval = evaluate(sb3, "SB3 DQN (RL Zoo settings)", seeds=seeds)
 
     rows = []
     for res, wall in ((ours_eval, ours_wall), (sb3_eval, sb3_wall)):
@@ -76,7 +82,8 @@ def main() -> None:
                          std=round(res.std, 1), landed=res.landed, crashed=res.crashed, hovered=res.hovered))
         print(json.dumps(rows[-1]))
     print(f"\nreturn: ours {ours_eval.mean:.1f} +/- {ours_eval.std:.1f}, "
-          f"SB3 {sb3_eval.mean:.1f} +/- {sb3_eval.std:.1f}, difference {ours_eval.mean - sb3_eval.mean:+.1f}")
+          f"SB3 {sb3_eval.mean:.1f} +/- {sb3_eval.std:.1f} (spread)")
+    print(f"paired: {compare(ours_eval, sb3_eval)}")
     print(f"wall-clock: ours {ours_wall:.0f} s, SB3 {sb3_wall:.0f} s, SB3/ours = {sb3_wall / ours_wall:.2f}")
 
 

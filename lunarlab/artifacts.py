@@ -2,8 +2,16 @@
 
 ``cached(name, config, build)`` returns what ``build(config)`` returns, trained
 once and loaded from disk afterwards. The cache key is the config together
-with the source code of the modules that produce the artifact, so a changed
-algorithm never serves a stale model. Entries are written atomically (a crash
+with the source code of the modules that produce the artifact and of every
+``lunarlab`` module those import, directly or not (``evaluate`` included: it
+chooses checkpoints), and the versions of torch, gymnasium, numpy and Box2D.
+So a changed algorithm, evaluation or package never serves a stale model.
+
+The source in the key is the source that *ran*: importing ``lunarlab``
+installs an import hook that keeps the text each ``lunarlab`` module was
+executed from. A kernel that imported the library before an edit therefore
+keys its results by the old code (and warns that the file on disk changed),
+instead of storing old results under the new code's key. Entries are written atomically (a crash
 mid-write leaves no half file) and loaded with ``torch.load(weights_only=True)``;
 an entry that cannot be read is rebuilt, with a warning.
 
@@ -15,11 +23,16 @@ The cache lives in ``.cache/lunarlab`` inside the checkout (set
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import hashlib
+import importlib.abc
+import importlib.machinery
+import importlib.metadata
 import inspect
 import json
 import os
+import sys
 import tempfile
 import warnings
 from pathlib import Path
@@ -29,6 +42,102 @@ from typing import Any, Callable, Iterable
 import torch
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
+
+# ------------------------------------------------------------ the source that ran
+
+_SOURCES: dict[str, str] = {}    # module name -> the source text it was executed from
+_PATHS: dict[str, str] = {}      # module name -> its file
+# The cache's own machinery and the book's plumbing do not change what is computed.
+NOT_IN_KEY = frozenset({"lunarlab.artifacts", "lunarlab.book", "lunarlab.progress"})
+KEY_PACKAGES = ("torch", "gymnasium", "numpy", "Box2D")
+
+
+class _RecordingLoader(importlib.machinery.SourceFileLoader):
+    """Compiles a module from its source file (never a stale .pyc) and keeps that source."""
+
+    def get_code(self, fullname):
+        source = self.get_data(self.path)
+        record_source(fullname, self.path, source.decode("utf-8"))
+        return self.source_to_code(source, self.path)
+
+
+class _RecordingFinder(importlib.abc.MetaPathFinder):
+    def __init__(self, package: str):
+        self.package = package
+
+    def find_spec(self, fullname, path, target=None):
+        if not fullname.startswith(self.package + "."):
+            return None
+        spec = importlib.machinery.PathFinder.find_spec(fullname, path)
+        if spec is not None and type(spec.loader) is importlib.machinery.SourceFileLoader:
+            spec.loader = _RecordingLoader(fullname, spec.origin)
+        return spec
+
+
+def record_source(name: str, path: str, source: str) -> None:
+    _SOURCES[name], _PATHS[name] = source, str(path)
+
+
+def install_source_hook(package: str) -> None:
+    """Keep the source of every submodule of ``package`` imported from now on."""
+    if not any(isinstance(f, _RecordingFinder) and f.package == package for f in sys.meta_path):
+        sys.meta_path.insert(0, _RecordingFinder(package))
+
+
+def _imports(name: str) -> set[str]:
+    """The modules ``name``'s recorded source imports, anywhere in the file, that are recorded too."""
+    tree = ast.parse(_SOURCES[name])
+    package = name if _PATHS[name].endswith("__init__.py") else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                base = f"{base}.{node.module}" if node.module else base
+            else:
+                base = node.module or ""
+            found.add(base)
+            found.update(f"{base}.{alias.name}" for alias in node.names)
+    for candidate in list(found):  # `import a.b.c` also imports a and a.b
+        parts = candidate.split(".")
+        found.update(".".join(parts[:i]) for i in range(1, len(parts)))
+    return {m for m in found if m in _SOURCES and m != name}
+
+
+def dependencies(modules: Iterable[str]) -> list[str]:
+    """``modules`` and every recorded module they import, directly or not, sorted."""
+    todo, seen = [m for m in modules if m in _SOURCES], set()
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo.extend(_imports(m))
+    return sorted(seen - NOT_IN_KEY)
+
+
+def package_versions() -> dict[str, str]:
+    """The versions of the packages whose behaviour the trained models depend on."""
+    versions = {}
+    for dist in KEY_PACKAGES:
+        try:
+            versions[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            versions[dist] = "not installed"
+    return versions
+
+
+def _check_unchanged(names: Iterable[str]) -> None:
+    for name in names:
+        try:
+            on_disk = Path(_PATHS[name]).read_text()
+        except OSError:
+            continue
+        if on_disk != _SOURCES[name]:
+            warnings.warn(f"{name} was edited after it was imported: results are keyed by (and computed "
+                          f"with) the code that is running; restart the kernel to use the edit",
+                          RuntimeWarning, stacklevel=3)
 
 
 def cache_dir() -> Path:
@@ -46,13 +155,38 @@ def _config_dict(config: Any) -> dict:
     raise TypeError(f"a cache config is a dataclass instance or a dict, not {type(config).__name__}")
 
 
+def key_modules(code: Iterable[ModuleType | Callable]) -> list[str]:
+    """The recorded modules an artifact made by ``code`` depends on: the modules
+    in ``code``, those that define its functions, and everything they import."""
+    names = [obj.__name__ if isinstance(obj, ModuleType) else getattr(obj, "__module__", None) for obj in code]
+    return dependencies(n for n in names if n)
+
+
 def cache_key(name: str, config: Any, code: Iterable[ModuleType | Callable] = ()) -> str:
-    """A hash of the name, the config and the source of ``code``."""
+    """A hash of the name, the config, the source that ran of every module ``code``
+    depends on (see :func:`key_modules`), and :func:`package_versions`.
+
+    A function defined outside the recorded modules (in a notebook, say) adds its
+    own source, or its bytecode where no source can be found."""
+    code = list(code)
     h = hashlib.sha256()
     h.update(name.encode())
     h.update(json.dumps(_config_dict(config), sort_keys=True, default=repr).encode())
+    for module in key_modules(code):
+        h.update(module.encode())
+        h.update(_SOURCES[module].encode())
     for obj in code:
-        h.update(inspect.getsource(obj).encode())
+        module = obj.__name__ if isinstance(obj, ModuleType) else getattr(obj, "__module__", None)
+        if module in _SOURCES:
+            if not isinstance(obj, ModuleType):
+                h.update(obj.__qualname__.encode())
+            continue
+        try:
+            h.update(inspect.getsource(obj).encode())
+        except (OSError, TypeError):
+            code_obj = getattr(obj, "__code__", None)
+            h.update(code_obj.co_code if code_obj is not None else repr(obj).encode())
+    h.update(json.dumps(package_versions(), sort_keys=True).encode())
     return h.hexdigest()[:16]
 
 
@@ -82,6 +216,7 @@ def cached(name: str, config: Any, build: Callable[[Any], dict],
     if not name or any(c in name for c in "/\\ "):
         raise ValueError(f"artifact name {name!r} must be non-empty without slashes or spaces")
     code = [*_default_code(), *code, build]
+    _check_unchanged(key_modules(code))
     path = cache_dir() / f"{name}-{cache_key(name, config, code)}.pt"
     if path.exists() and not refresh:
         try:

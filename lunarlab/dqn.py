@@ -34,18 +34,17 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import sys
 import time
 from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
-from tqdm import tqdm
 
 from .envs import N_ACTIONS, OBS_DIM, TRAIN_SEED_LIMIT, VALIDATION_SEEDS, check_training_seed, make_env
 from .nets import PolicyNet
 from .evaluate import evaluate
+from .progress import progress_bar
 
 LR_SCHEDULES = ("constant", "linear", "cosine")
 LOSSES = ("huber", "mse")
@@ -308,8 +307,7 @@ def train_dqn(config: DQNConfig = DQNConfig(), progress: bool = True) -> dict:
     best = {"score": -math.inf, "state": copy.deepcopy(q_net.state_dict()), "step": 0}
     step, grad_steps, update_budget, next_eval = 0, 0, 0.0, max(cfg.eval_start, cfg.eval_every)
     loss_sum, loss_count = 0.0, 0
-    bar = tqdm(total=cfg.total_steps, file=sys.stdout, mininterval=5.0, disable=not progress,
-               desc="DQN", unit="step", unit_scale=True)
+    bar = progress_bar(total=cfg.total_steps, disable=not progress, desc="DQN", unit="step", unit_scale=True)
 
     while step < cfg.total_steps:
         # --- act: epsilon-greedy, one batched forward pass for all envs

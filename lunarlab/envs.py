@@ -1,16 +1,25 @@
 """Making LunarLander environments: seeds, perturbations, reward parts.
 
-Seeds are split three ways, and the split is the same everywhere in the course:
+Seeds are split four ways, the ranges disjoint, and the split is the same
+everywhere in the course:
 
 * training seeds (``0 <= seed < 100_000``) for everything an agent learns from:
   exploration, demonstrations, DAgger rollouts;
-* validation seeds (``VALIDATION_SEEDS``) for choosing between checkpoints;
-* evaluation seeds (``EVAL_SEEDS``), held out: only the evaluation protocol
-  runs them, and :func:`check_training_seed` refuses them everywhere else.
+* validation seeds (``VALIDATION_SEEDS``) for choosing between checkpoints
+  inside a training run;
+* development seeds (``DEV_SEEDS``) for everything a person chooses by looking
+  at results: recipes, ablations, tuning, benchmarks;
+* evaluation seeds (``EVAL_SEEDS``), held out: only the reports the chapters
+  print. :func:`check_training_seed` refuses them (and the validation and
+  development seeds), and inside :func:`eval_seeds_locked` no episode may run
+  on them at all: benchmarks and tuning scripts run under that lock.
+
+``ROBUSTNESS_SUITE`` fixes the perturbed conditions every agent is tested under.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from typing import Any, Iterable, Mapping
@@ -29,6 +38,8 @@ SOLVED_RETURN = 200.0
 TRAIN_SEED_LIMIT = 100_000
 EVAL_SEEDS = tuple(range(1_000_000, 1_000_100))
 VALIDATION_SEEDS = tuple(range(2_000_000, 2_000_030))
+DEV_SEEDS = tuple(range(3_000_000, 3_001_000))
+_EVAL_SEED_SET = frozenset(EVAL_SEEDS)
 
 
 def check_training_seed(seed: int) -> int:
@@ -38,7 +49,8 @@ def check_training_seed(seed: int) -> int:
         raise ValueError(
             f"seed {seed} is not a training seed: training seeds lie in "
             f"[0, {TRAIN_SEED_LIMIT}); evaluation seeds {EVAL_SEEDS[0]}..{EVAL_SEEDS[-1]} "
-            f"and validation seeds {VALIDATION_SEEDS[0]}..{VALIDATION_SEEDS[-1]} are held out"
+            f"validation seeds {VALIDATION_SEEDS[0]}..{VALIDATION_SEEDS[-1]} and development seeds "
+            f"{DEV_SEEDS[0]}..{DEV_SEEDS[-1]} are kept apart"
         )
     return seed
 
@@ -46,6 +58,46 @@ def check_training_seed(seed: int) -> int:
 def training_seeds(n: int, start: int = 0) -> list[int]:
     """``n`` consecutive training seeds from ``start``."""
     return [check_training_seed(s) for s in range(start, start + n)]
+
+
+def dev_seeds(n: int, start: int = 0) -> list[int]:
+    """``n`` development seeds, from the ``start``-th one (for tuning and benchmarks)."""
+    if not (isinstance(n, int) and n >= 1 and isinstance(start, int) and start >= 0
+            and start + n <= len(DEV_SEEDS)):
+        raise ValueError(f"dev_seeds(n={n!r}, start={start!r}): there are {len(DEV_SEEDS)} development "
+                         f"seeds; need n >= 1, start >= 0 and start + n <= {len(DEV_SEEDS)}")
+    return list(DEV_SEEDS[start:start + n])
+
+
+class HeldOutSeedError(RuntimeError):
+    """An evaluation seed was used where the held-out seeds are locked away."""
+
+
+_eval_lock_depth = 0
+
+
+@contextlib.contextmanager
+def eval_seeds_locked():
+    """Inside this block, running an episode on an evaluation seed raises
+    :class:`HeldOutSeedError`. Tuning scripts and benchmarks run under it, so a
+    choice made from their figures cannot have seen the held-out seeds."""
+    global _eval_lock_depth
+    _eval_lock_depth += 1
+    try:
+        yield
+    finally:
+        _eval_lock_depth -= 1
+
+
+def check_seeds_allowed(seeds: Iterable[int]) -> None:
+    """Raise :class:`HeldOutSeedError` if the evaluation seeds are locked and ``seeds`` uses one."""
+    if _eval_lock_depth:
+        used = sorted(set(int(s) for s in seeds) & _EVAL_SEED_SET)
+        if used:
+            raise HeldOutSeedError(
+                f"evaluation seeds {used[:5]}{'...' if len(used) > 5 else ''} used inside eval_seeds_locked(): "
+                f"tuning and benchmarks run on DEV_SEEDS ({DEV_SEEDS[0]}..{DEV_SEEDS[-1]}); "
+                f"the held-out seeds are only for the chapters' reports")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,6 +184,18 @@ def make_env(perturbation: "Perturbation | Mapping[str, Any] | None" = None,
     if p.push > 0:
         env = InitialPush(env, p.push)
     return env
+
+
+# The perturbed conditions every agent is tested under (chapters 6-8). Wind is
+# on with turbulence; push is in units of the environment's own initial shove.
+ROBUSTNESS_SUITE: dict[str, Perturbation] = {
+    "wind 10, turbulence 1": Perturbation(wind_power=10.0, turbulence_power=1.0),
+    "wind 15, turbulence 1.5": Perturbation(wind_power=15.0, turbulence_power=1.5),
+    "gravity -11.5": Perturbation(gravity=-11.5),
+    "gravity -7": Perturbation(gravity=-7.0),
+    "push 2": Perturbation(push=2.0),
+    "push 3": Perturbation(push=3.0),
+}
 
 
 # ---------------------------------------------------------------- reward parts

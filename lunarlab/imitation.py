@@ -22,7 +22,6 @@ seeds only: demonstrations from ``seed_offset`` up, DAgger's rollouts after them
 from __future__ import annotations
 
 import dataclasses
-import sys
 from typing import Sequence
 
 import numpy as np
@@ -32,6 +31,7 @@ import torch.nn.functional as F
 from .envs import MAX_STEPS, N_ACTIONS, VALIDATION_SEEDS, check_training_seed, training_seeds
 from .evaluate import evaluate
 from .nets import PolicyNet
+from .progress import progress_bar
 from .rollout import Agent, greedy_actions, run_episodes, scores_of
 
 
@@ -321,7 +321,6 @@ def sample_efficiency(expert: torch.nn.Module, demo_episodes: Sequence[int], rep
     chapter's single students, so that the 30 trainings stay within minutes). Returns ``{"BC": array, "DAgger": array}`` of mean returns,
     shape (len(demo_episodes), len(repeats)), cached like any trained artifact."""
     import lunarlab.imitation as this_module
-    from tqdm import tqdm
 
     from .artifacts import cached, fingerprint
     from .evaluate import evaluate
@@ -335,7 +334,7 @@ def sample_efficiency(expert: torch.nn.Module, demo_episodes: Sequence[int], rep
     def build(_):
         out = {m: [[0.0] * len(repeats) for _ in demo_episodes] for m in METHODS}
         jobs = [(i, j, n, r) for i, n in enumerate(demo_episodes) for j, r in enumerate(repeats)]
-        for i, j, n, r in tqdm(jobs, desc="students", file=sys.stdout, mininterval=5, disable=not progress):
+        for i, j, n, r in progress_bar(jobs, desc="students", disable=not progress):
             for method, cfg in configs(n, r).items():
                 artifact = METHODS[method](expert, cfg)
                 out[method][i][j] = evaluate(load_student(artifact, cfg), method).mean

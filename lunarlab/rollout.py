@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from gymnasium.envs.box2d import lunar_lander as _ll
 
-from .envs import MAX_STEPS, N_ACTIONS, OBS_DIM, Perturbation, make_env
+from .envs import MAX_STEPS, N_ACTIONS, OBS_DIM, Perturbation, check_seeds_allowed, make_env
 
 Agent = Callable[[Any], Any]
 
@@ -107,6 +107,7 @@ def run_episodes(agent: Agent, seeds: Sequence[int], perturbation: Perturbation 
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("run_episodes needs at least one seed")
+    check_seeds_allowed(seeds)
     if not 0.0 <= epsilon <= 1.0:
         raise ValueError(f"epsilon must lie in [0, 1], got {epsilon}")
     if epsilon > 0 and rng is None:

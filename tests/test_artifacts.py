@@ -86,3 +86,58 @@ def test_bad_names_and_results():
         artifacts.cached("thing", Cfg(), lambda c: [1, 2])
     with pytest.raises(TypeError, match="dataclass instance or a dict"):
         artifacts.cached("thing", 42, lambda c: {})
+
+
+# ------------------------------------------------------------ what the key covers
+
+def _dqn_key():
+    import lunarlab.dqn as dqn
+    from lunarlab.dqn import DQNConfig
+
+    return artifacts.cache_key("dqn-expert", DQNConfig(), [*artifacts._default_code(), dqn])
+
+
+def test_key_covers_evaluate_which_dqn_imports(monkeypatch):
+    assert "lunarlab.evaluate" in artifacts.key_modules([__import__("lunarlab.dqn").dqn])
+    before = _dqn_key()
+    monkeypatch.setitem(artifacts._SOURCES, "lunarlab.evaluate",
+                        artifacts._SOURCES["lunarlab.evaluate"] + "\n# an edit\n")
+    assert _dqn_key() != before
+
+
+def test_key_covers_package_versions(monkeypatch):
+    before = _dqn_key()
+    real = artifacts.package_versions()
+    assert set(real) == {"torch", "gymnasium", "numpy", "Box2D"} and "not installed" not in real.values()
+    monkeypatch.setattr(artifacts, "package_versions", lambda: {**real, "gymnasium": "0.0.1"})
+    assert _dqn_key() != before
+
+
+def test_key_is_that_of_the_code_that_ran(tmp_path, monkeypatch):
+    """A module edited after import: the running kernel keeps the old code's key (and
+    warns), and only a fresh import of the edited file gets the new one."""
+    import importlib
+    import sys
+
+    pkg = tmp_path / "fakepkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "helper.py").write_text("SCALE = 1\n")
+    (pkg / "algo.py").write_text("from .helper import SCALE\n\ndef build(cfg):\n    return {'x': SCALE}\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    artifacts.install_source_hook("fakepkg")
+    try:
+        algo = importlib.import_module("fakepkg.algo")
+        assert artifacts.key_modules([algo]) == ["fakepkg.algo", "fakepkg.helper"]
+        old = artifacts.cache_key("thing", Cfg(), [algo])
+        (pkg / "helper.py").write_text("SCALE = 2\n")  # edited after import
+        assert artifacts.cache_key("thing", Cfg(), [algo]) == old
+        with pytest.warns(RuntimeWarning, match="fakepkg.helper was edited after it was imported"):
+            artifacts.cached("thing", Cfg(), algo.build, code=[algo])
+        importlib.reload(sys.modules["fakepkg.helper"])  # what a restarted kernel would run
+        assert artifacts.cache_key("thing", Cfg(), [algo]) != old
+    finally:
+        sys.meta_path[:] = [f for f in sys.meta_path
+                            if not (isinstance(f, artifacts._RecordingFinder) and f.package == "fakepkg")]
+        for name in [m for m in sys.modules if m == "fakepkg" or m.startswith("fakepkg.")]:
+            del sys.modules[name]

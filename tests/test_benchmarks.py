@@ -1,0 +1,49 @@
+"""Benchmarks tune on development seeds: their ablation path never flies an evaluation seed."""
+
+import importlib.util
+
+import pytest
+from gymnasium.envs.box2d.lunar_lander import LunarLander
+
+from lunarlab.book import ROOT
+from lunarlab.dqn import DQNConfig
+from lunarlab.envs import DEV_SEEDS, EVAL_SEEDS
+
+
+def load_benchmark(name):
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture
+def reset_seeds(monkeypatch, tmp_path):
+    """Every seed any LunarLander is reset with, while the test runs (with its own cache)."""
+    monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path))
+    seen = []
+    original = LunarLander.reset
+
+    def spy(self, *, seed=None, options=None):
+        seen.append(seed)
+        return original(self, seed=seed, options=options)
+
+    monkeypatch.setattr(LunarLander, "reset", spy)
+    return seen
+
+
+def test_dqn_ablation_path_never_touches_eval_seeds(reset_seeds):
+    bench = load_benchmark("dqn_expert")
+    tiny = DQNConfig(total_steps=1_600, learning_starts=400, n_envs=4, buffer_size=1_000, batch_size=32,
+                     eval_start=800, eval_every=800)
+    rows = bench.ablation_rows([0], episodes=3, names=["1-step returns"], base=tiny, progress=False)
+    assert [r["variant"] for r in rows] == ["default recipe", "1-step returns"]
+    assert "vs_default" in rows[1] and len(rows[1]["vs_default_ci"]) == 2
+    used = {s for s in reset_seeds if s is not None}
+    assert used and not used & set(EVAL_SEEDS), "an ablation flew a held-out evaluation seed"
+    assert set(DEV_SEEDS[:3]) <= used
+
+
+def test_dagger_benchmark_scores_on_dev_seeds():
+    bench = load_benchmark("dagger_students")
+    assert set(bench.score_seeds(5)) <= set(DEV_SEEDS)

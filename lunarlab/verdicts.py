@@ -1,0 +1,88 @@
+"""How sure a verdict is: failure rates with intervals, CI widths against the number of
+flights, and comparisons made only from a report's summary numbers.
+
+Everything here works on numbers an evaluation already produced (returns, paired
+differences, failure counts); nothing flies an episode. The bootstrap is the
+one of :func:`lunarlab.evaluate.bootstrap_ci`, with fixed RNG seeds, so the same
+returns always give the same verdict.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .evaluate import bootstrap_ci
+
+Z95 = 1.959963984540054   # the 97.5% quantile of the standard normal
+
+
+def failures_per_1000(failures: int, flights: int) -> tuple[float, float, float]:
+    """Failures per 1,000 flights and its Wilson 95% interval: ``(rate, low, high)``.
+
+    The Wilson interval stays sensible at 0 failures, where the normal
+    approximation would claim a width of zero."""
+    if flights < 1 or not 0 <= failures <= flights:
+        raise ValueError(f"need 0 <= failures <= flights and flights >= 1, got {failures} of {flights}")
+    p, n, z = failures / flights, flights, Z95
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return 1000 * p, 1000 * max(centre - half, 0.0), 1000 * min(centre + half, 1.0)
+
+
+def resampled_ci_widths(values: Sequence[float], sizes: Sequence[int], resamples: int = 300,
+                        bootstrap_samples: int = 1000, seed: int = 0) -> np.ndarray:
+    """For each ``n`` in ``sizes``: the median width of the bootstrap 95% CI of the mean of
+    ``n`` values drawn (with replacement) from ``values``, over ``resamples`` draws.
+    This is what an evaluation of ``n`` episodes would typically report."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim != 1 or len(values) < 2:
+        raise ValueError(f"need at least two values, got shape {values.shape}")
+    if min(sizes) < 2:
+        raise ValueError(f"every size must be at least 2, got {list(sizes)}")
+    rng = np.random.default_rng(seed)
+    widths = []
+    for n in sizes:
+        w = [np.subtract(*bootstrap_ci(values[rng.integers(0, len(values), n)], samples=bootstrap_samples)[::-1])
+             for _ in range(resamples)]
+        widths.append(float(np.median(w)))
+    return np.array(widths)
+
+
+def told_apart_share(diff: Sequence[float], n: int, resamples: int = 300, bootstrap_samples: int = 1000,
+                     seed: int = 0) -> float:
+    """Share of ``n``-episode evaluations (paired differences resampled from ``diff``) whose
+    bootstrap 95% CI excludes 0: how often ``n`` flights would tell the two agents apart."""
+    diff = np.asarray(diff, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    hits = 0
+    for _ in range(resamples):
+        lo, hi = bootstrap_ci(diff[rng.integers(0, len(diff), n)], samples=bootstrap_samples)
+        hits += lo > 0 or hi < 0
+    return hits / resamples
+
+
+def summary_difference(mean_a: float, std_a: float, n_a: int, mean_b: float, std_b: float,
+                       n_b: int) -> tuple[float, float, float]:
+    """``(difference, low, high)``: a - b with the normal-approximation 95% interval of a
+    difference of two independent means, all a table of mean ± std over ``n`` episodes allows."""
+    se = math.sqrt(std_a ** 2 / n_a + std_b ** 2 / n_b)
+    d = mean_a - mean_b
+    return d, d - Z95 * se, d + Z95 * se
+
+
+def paired_statistic_ci(a: Sequence[float], b: Sequence[float], statistic: Callable[[np.ndarray], float] = np.std,
+                        samples: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
+    """``(difference, low, high)`` of ``statistic(a) - statistic(b)`` with a paired bootstrap
+    95% CI (the same resampled seeds on both sides), e.g. for a difference of spreads.
+    ``statistic`` takes an ``axis`` argument, like ``np.std`` or ``np.mean``."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"need two paired 1-d samples of the same length, got {a.shape} and {b.shape}")
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(a), size=(samples, len(a)))
+    diffs = statistic(a[idx], axis=1) - statistic(b[idx], axis=1)
+    lo, hi = np.quantile(diffs, [0.025, 0.975])
+    return float(statistic(a) - statistic(b)), float(lo), float(hi)

@@ -1,0 +1,47 @@
+"""Verdict statistics: failure intervals, CI widths against flights, summary comparisons."""
+
+import numpy as np
+import pytest
+
+from lunarlab import verdicts
+
+
+def test_failures_per_1000_with_a_wilson_interval():
+    rate, lo, hi = verdicts.failures_per_1000(0, 1000)
+    assert rate == 0 and lo == pytest.approx(0, abs=1e-9) and 3.0 < hi < 4.5         # the rule of three: about 3.7 per 1000
+    rate, lo, hi = verdicts.failures_per_1000(50, 1000)
+    assert rate == 50 and 37 < lo < 50 < hi < 66
+    with pytest.raises(ValueError, match="failures <= flights"):
+        verdicts.failures_per_1000(5, 3)
+
+
+def test_ci_width_shrinks_like_one_over_root_n():
+    values = np.random.default_rng(1).normal(200, 80, 100)
+    w = verdicts.resampled_ci_widths(values, [5, 20, 80], resamples=60, bootstrap_samples=400)
+    assert w[0] > w[1] > w[2]
+    assert w[1] / w[2] == pytest.approx(2.0, rel=0.25)         # four times the flights, half the width
+    assert w[2] == pytest.approx(2 * 1.96 * 80 / np.sqrt(80), rel=0.25)
+
+
+def test_told_apart_share_grows_with_flights():
+    diff = np.random.default_rng(2).normal(10, 40, 100)
+    few = verdicts.told_apart_share(diff, 5, resamples=80, bootstrap_samples=400)
+    many = verdicts.told_apart_share(diff, 100, resamples=80, bootstrap_samples=400)
+    assert few < 0.3 < many
+    assert verdicts.told_apart_share(np.zeros(50) + 5.0, 10, resamples=10, bootstrap_samples=100) == 1.0
+
+
+def test_summary_difference_matches_the_textbook_formula():
+    d, lo, hi = verdicts.summary_difference(260.92, 34.09, 20, 246.09, 83.56, 20)
+    assert d == pytest.approx(14.83)
+    assert hi - d == pytest.approx(1.96 * np.sqrt(34.09 ** 2 / 20 + 83.56 ** 2 / 20), rel=1e-3)
+    assert lo < 0 < hi
+
+
+def test_paired_statistic_ci_of_a_spread_difference():
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(0, 10, 200), rng.normal(0, 30, 200)
+    d, lo, hi = verdicts.paired_statistic_ci(a, b, samples=2000)
+    assert lo < d < hi < 0
+    with pytest.raises(ValueError, match="same length"):
+        verdicts.paired_statistic_ci(a, b[:10])

@@ -8,14 +8,15 @@ export PYTHONHASHSEED := 0
 export SDL_VIDEODRIVER := dummy
 unexport MPLBACKEND
 
-.PHONY: book test unit nbval html browser notebooks student clean clean-cache help
+.PHONY: book test unit nbval html browser notebooks student lab clean clean-cache help
 
 help:
 	@echo "make book      set up, then build the HTML book into _build/html"
 	@echo "make test      set up, then unit tests, nbval on every chapter, the -W build and the browser check"
 	@echo "make notebooks every chapter as an .ipynb in _build/notebooks"
-	@echo "make student   the student edition (solutions removed) in _build/student"
-	@echo "make clean     remove _build (keeps trained models); make clean-cache removes those too"
+	@echo "make student   the student edition (solutions removed) in student/; FORCE=1 also replaces notebooks you changed (backups kept)"
+	@echo "make lab       the student edition in JupyterLab (FULL=1: the full edition, _build/notebooks)"
+	@echo "make clean     remove _build (keeps trained models and student/); make clean-cache removes the models too"
 
 $(BIN)/.installed: requirements.txt pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -27,8 +28,22 @@ $(BIN)/.installed: requirements.txt pyproject.toml
 notebooks: $(BIN)/.installed
 	$(BIN)/python -m lunarlab.book notebooks --out _build/notebooks
 
+# The student edition lives in student/ (ignored by git, kept by make clean). Writing it again
+# refreshes the notebooks as written and keeps the ones the student changed (FORCE=1: back up, replace).
 student: $(BIN)/.installed
-	$(BIN)/python -m lunarlab.book student --out _build/student
+	$(BIN)/python -m lunarlab.book student --out student $(if $(FORCE),--force)
+
+# JupyterLab on the student edition (FULL=1: the full one), with the venv's python as the python3
+# kernel (installed into the venv, which Jupyter prefers over a user's own kernels). Progress bars
+# draw as widgets there. LAB_ARGS passes options, e.g. LAB_ARGS="--no-browser --port 8899".
+LAB_DIR = $(if $(FULL),_build/notebooks,student)
+lab: $(BIN)/.installed
+	$(BIN)/python -m lunarlab.book $(if $(FULL),notebooks,student) --out $(LAB_DIR)
+	$(BIN)/python -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (lunarlab)" >/dev/null
+	JUPYTER_PREFER_ENV_PATH=1 $(BIN)/jupyter lab --ServerApp.root_dir=$(LAB_DIR) $(LAB_ARGS)
+
+# Pages written by the build and by nbval keep no progress bars (lunarlab/progress.py).
+html nbval: export LUNARLAB_PROGRESS := 0
 
 html: $(BIN)/.installed
 	rm -rf _build/extra && $(BIN)/python -m lunarlab.book notebooks --out _build/extra/notebooks

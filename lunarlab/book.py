@@ -5,14 +5,28 @@
   work).
 * :func:`chapters` reads ``_toc.yml``: the executable chapters, in order.
 * ``python -m lunarlab.book notebooks|student`` writes every chapter as an
-  ``.ipynb``: the full edition, or the student edition with the solutions
-  (gated ``solution-start`` ... ``solution-end`` blocks) removed.
+  ``.ipynb``: the full edition (``_build/notebooks``), or the student edition
+  with the solutions (gated ``solution-start`` ... ``solution-end`` blocks)
+  removed (``student/`` at the top of the checkout, ignored by git and kept by
+  ``make clean``).
+
+Writing an edition again never overwrites a notebook its reader has changed.
+Beside the notebooks, a manifest (:data:`MANIFEST`) keeps the hash of each
+file as it was written; a notebook whose bytes no longer match it was changed
+(edited, or run and saved) and is kept, with a message that says so. Only
+``--force`` replaces it, after copying it to ``backups/NAME-TIMESTAMP.ipynb``.
+Unchanged notebooks are refreshed from the chapters.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import datetime
+import hashlib
+import json
 import re
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -73,34 +87,138 @@ def strip_solutions(text: str) -> str:
     return SOLUTION.sub("", text)
 
 
-def write_notebooks(out: Path, student: bool = False, root: Path = ROOT) -> list[Path]:
-    """Write each chapter as an .ipynb into ``out`` (solutions stripped for students)."""
+MANIFEST = ".lunarlab-edition.json"
+BACKUPS = "backups"
+STUDENT_DIR = ROOT / "student"
+NOTEBOOKS_DIR = ROOT / "_build" / "notebooks"
+
+
+@dataclasses.dataclass(frozen=True)
+class Written:
+    """What writing one notebook of an edition did.
+
+    ``status`` is one of ``"new"`` (it was not there), ``"refreshed"`` (it was
+    there as last written, and is now rewritten from the chapter),
+    ``"unchanged"`` (already identical), ``"kept"`` (its reader changed it, so
+    it was left alone) or ``"replaced"`` (changed, but ``force``: ``backup``
+    holds the reader's copy).
+    """
+
+    path: Path
+    status: str
+    backup: Path | None = None
+
+
+def _digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def chapter_notebook(path: Path, student: bool = False):
+    """One chapter as an nbformat notebook (solutions stripped for students), tagged with its chapter."""
+    import jupytext
+
+    text = path.read_text()
+    if student:
+        text = strip_solutions(text)
+        if "{solution-start}" in text or "{solution-end}" in text:
+            raise ValueError(f"{path.name}: a solution block is not closed properly")
+    nb = jupytext.reads(text, fmt="md:myst")
+    nb.metadata["lunarlab"] = {"chapter": path.stem, "edition": "student" if student else "full"}
+    for i, cell in enumerate(nb.cells):
+        cell.id = f"{path.stem}-{i}"  # stable ids, so the same chapter always writes the same bytes
+    return nb
+
+
+def _backup_path(out: Path, target: Path) -> Path:
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    folder = out / BACKUPS
+    candidate, n = folder / f"{target.stem}-{stamp}{target.suffix}", 1
+    while candidate.exists():
+        candidate, n = folder / f"{target.stem}-{stamp}-{n}{target.suffix}", n + 1
+    return candidate
+
+
+def write_edition(out: Path, student: bool = False, force: bool = False, root: Path = ROOT) -> list[Written]:
+    """Write each chapter as an .ipynb into ``out``, never losing a reader's changes.
+
+    A notebook whose bytes differ from both the new text and the hash recorded
+    in ``out/MANIFEST`` when it was last written (or that has no recorded hash)
+    counts as changed by its reader: it is kept, unless ``force``, which first
+    copies it to ``out/backups/``.
+    """
     import jupytext
 
     out.mkdir(parents=True, exist_ok=True)
-    written = []
+    manifest_path = out / MANIFEST
+    try:
+        manifest = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    except json.JSONDecodeError:
+        manifest = {}  # an unreadable manifest vouches for nothing: every differing file counts as changed
+    report = []
     for path in chapters(root):
-        text = path.read_text()
-        if student:
-            text = strip_solutions(text)
-            if "{solution-start}" in text or "{solution-end}" in text:
-                raise ValueError(f"{path.name}: a solution block is not closed properly")
-        nb = jupytext.reads(text, fmt="md:myst")
         target = out / f"{path.stem}.ipynb"
-        jupytext.write(nb, target, fmt="ipynb")
-        written.append(target)
-    return written
+        data = jupytext.writes(chapter_notebook(path, student), fmt="ipynb").encode()
+        if not data.endswith(b"\n"):
+            data += b"\n"
+        backup, status = None, "new"
+        if target.exists():
+            current = target.read_bytes()
+            if current == data:
+                status = "unchanged"
+            elif manifest.get(target.name) == _digest(current):
+                status = "refreshed"
+            elif force:
+                backup = _backup_path(out, target)
+                backup.parent.mkdir(exist_ok=True)
+                shutil.copy2(target, backup)
+                status = "replaced"
+            else:
+                status = "kept"
+        if status != "kept":
+            if status != "unchanged":
+                target.write_bytes(data)
+            manifest[target.name] = _digest(data)
+        report.append(Written(target, status, backup))
+        manifest_path.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    return report
+
+
+def write_notebooks(out: Path, student: bool = False, root: Path = ROOT, force: bool = False) -> list[Path]:
+    """Write each chapter as an .ipynb into ``out`` (see :func:`write_edition`); returns every chapter's path."""
+    return [w.path for w in write_edition(out, student=student, force=force, root=root)]
+
+
+def describe(report: list[Written], edition: str) -> str:
+    """What :func:`write_edition` did, as the lines a reader sees."""
+    lines = []
+    for w in report:
+        if w.status == "kept":
+            lines.append(f"kept      {w.path}: you changed it since it was written, so it was left as it is")
+        elif w.status == "replaced":
+            lines.append(f"replaced  {w.path} (your copy is in {w.backup})")
+        else:
+            lines.append(f"{w.status:<9} {w.path}")
+    kept = [w for w in report if w.status == "kept"]
+    if kept:
+        lines.append(f"{len(kept)} notebook(s) kept with your changes. To replace them with the current chapters "
+                     f"(a timestamped backup of each goes to {kept[0].path.parent / BACKUPS}/), run "
+                     f"`python -m lunarlab.book {edition} --force`"
+                     + (" or `make student FORCE=1`." if edition == "student" else "."))
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m lunarlab.book", description=__doc__.split("\n\n")[0])
     parser.add_argument("edition", choices=["notebooks", "student"],
                         help="notebooks: the full chapters; student: solutions removed")
-    parser.add_argument("--out", type=Path, help="output folder (default _build/notebooks or _build/student)")
+    parser.add_argument("--out", type=Path,
+                        help=f"output folder (default {NOTEBOOKS_DIR.relative_to(ROOT)} or {STUDENT_DIR.relative_to(ROOT)})")
+    parser.add_argument("--force", action="store_true",
+                        help="also replace notebooks you changed, keeping a timestamped backup of each")
     args = parser.parse_args(argv)
-    out = args.out or ROOT / "_build" / ("student" if args.edition == "student" else "notebooks")
-    for path in write_notebooks(out, student=args.edition == "student"):
-        print(f"wrote {path}")
+    student = args.edition == "student"
+    out = args.out or (STUDENT_DIR if student else NOTEBOOKS_DIR)
+    print(describe(write_edition(out, student=student, force=args.force), args.edition))
 
 
 if __name__ == "__main__":

@@ -93,6 +93,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100, help="development seeds per score")
     parser.add_argument("--ablations", action="store_true",
                         help="for each seed, also train every variant in ABLATIONS (development seeds only)")
+    parser.add_argument("--only", nargs="+", choices=list(ABLATIONS), metavar="NAME",
+                        help=f"with --ablations, only these variants (and the default): {list(ABLATIONS)}")
     parser.add_argument("--held-out", action="store_true",
                         help="also score the recipe on the held-out evaluation seeds, printed as 'held-out result'")
     args = parser.parse_args()
@@ -100,8 +102,8 @@ def main() -> None:
         parser.error("ablations are scored on development seeds only; --held-out is for the recipe alone")
 
     if args.ablations:
-        rows = ablation_rows(args.seeds, args.episodes, override=args.override, refresh=args.refresh,
-                             progress=not args.quiet)
+        rows = ablation_rows(args.seeds, args.episodes, names=args.only, override=args.override,
+                             refresh=args.refresh, progress=not args.quiet)
     else:
         rows = []
         with eval_seeds_locked():

@@ -1,7 +1,9 @@
 """Open every page of the built book in headless Chromium, as a reader would.
 
-Checks, per page: no error output from a cell, every image loaded, every piece
-of math rendered by (local) MathJax, and no request leaving this machine.
+Checks, per page: no error output from a cell, no progress-bar (tqdm) lines in
+any cell output, every exercise with its stub, its hidden solution and its
+check, every image loaded, every piece of math rendered by (local) MathJax,
+and no request leaving this machine.
 Keeps a screenshot of each page under ``_build/screenshots/``. Needs the book
 built (``make html``) and Debian's Chromium; without a browser the test is
 skipped, except in CI (``CI=true``), where it is required.
@@ -12,6 +14,7 @@ from __future__ import annotations
 import functools
 import http.server
 import os
+import re
 import shutil
 import threading
 from pathlib import Path
@@ -61,6 +64,58 @@ def browser():
         b.close()
 
 
+# A tqdm bar line: "45%|####5     | 45/100 [00:01<00:01, 40.0it/s]" (or its pieces).
+TQDM_LINE = re.compile(r"\d{1,3}%\|[^\n]*\||\[\d+:\d\d(?::\d\d)?<\d+:\d\d|\d(?:it/s|s/it)\]")
+
+
+def tqdm_lines(outputs: list[str]) -> list[str]:
+    """The lines of cell outputs that look like a tqdm progress bar."""
+    return [line for text in outputs for line in text.splitlines() if TQDM_LINE.search(line)]
+
+
+# In document order: every exercise, solution and code cell, with what a reader sees of it.
+_EXERCISE_BLOCKS_JS = """() => Array.from(document.querySelectorAll(
+    'div.exercise, div.solution, div.cell')).map(el => ({
+  kind: el.matches('div.exercise') ? 'exercise' : el.matches('div.solution') ? 'solution' : 'cell',
+  id: el.id || '',
+  inSolution: !!(el.parentElement && el.parentElement.closest('div.solution')),
+  source: (el.querySelector('.cell_input') || {innerText: ''}).innerText,
+  solutionCode: el.matches('div.solution') ? Array.from(el.querySelectorAll('.cell_input'))
+      .map(c => c.textContent).join('\\n') : '',
+  solutionShown: el.matches('div.solution') ? Array.from(el.querySelectorAll('.cell_input'))
+      .some(c => getComputedStyle(c).visibility !== 'hidden' && c.getClientRects().length > 0
+                 && c.offsetHeight > 0) : false,
+}))"""
+
+
+def exercise_problems(blocks: list[dict]) -> list[str]:
+    """Each exercise must be followed (before the next exercise) by a visible stub cell
+    (raise NotImplementedError), a solution holding code that is hidden until opened,
+    and a visible check cell (check_...). Returns what is missing, per exercise."""
+    problems, current = [], None
+    found: dict[str, set] = {}
+    for b in blocks:
+        if b["kind"] == "exercise":
+            current = b["id"] or f"exercise {len(found) + 1}"
+            found[current] = set()
+        elif current is None or b["inSolution"]:
+            continue
+        elif b["kind"] == "solution":
+            if b["solutionCode"].strip():
+                found[current].add("solution")
+            if b["solutionShown"]:
+                problems.append(f"{current}: its solution code is shown before the reader opens it")
+        elif "raise NotImplementedError" in b["source"]:
+            found[current].add("stub")
+        elif "check_" in b["source"]:
+            found[current].add("check")
+    for ex, parts in found.items():
+        for part in ("stub", "solution", "check"):
+            if part not in parts:
+                problems.append(f"{ex}: no {part}")
+    return problems
+
+
 ERROR_SELECTORS = [".output.traceback", ".output.error", ".cell_output .stderr",
                    ".system-message", ".problematic"]
 
@@ -100,11 +155,22 @@ def test_page(page_file, server, browser):
             (page.locator(selector).first.inner_text()[:500] if n else "")
     assert "Traceback (most recent call last)" not in page.inner_text("body"), f"{page_file}: a traceback is shown"
 
+    outputs = page.locator(".cell_output").all_text_contents()
+    bars = tqdm_lines(outputs)
+    assert not bars, f"{page_file}: progress-bar lines in cell outputs: {bars[:3]}"
+
+    source = (ROOT / f"{page_file}.md").read_text()
+    blocks = page.evaluate(_EXERCISE_BLOCKS_JS)
+    n_exercises = sum(b["kind"] == "exercise" for b in blocks)
+    assert n_exercises == source.count("```{exercise}"), \
+        f"{page_file}: {source.count('```{exercise}')} exercises in the source, {n_exercises} on the page"
+    problems = exercise_problems(blocks)
+    assert not problems, f"{page_file}: " + "; ".join(problems)
+
     broken = page.evaluate(
         "() => Array.from(document.images).filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.src)")
     assert not broken, f"{page_file}: images that did not load: {broken}"
     n_figures = page.locator(".cell_output img").count()
-    source = (ROOT / f"{page_file}.md").read_text()
     if "plots." in source:
         assert n_figures > 0, f"{page_file} draws figures but none is on the page"
 
@@ -112,3 +178,38 @@ def test_page(page_file, server, browser):
     page.close()
     assert not outside, f"{page_file} tried to reach the network: {outside}"
     assert not failed, f"{page_file}: requests that failed: {failed}"
+
+
+def test_tqdm_lines_are_recognised():
+    bars = ["train:  45%|####5     | 45/100 [00:01<00:01, 40.0it/s]",
+            "100%|##########| 30/30 [00:03<00:00,  9.87it/s]", "  3%|3 | 3/100 [00:30<16:10, 10.0s/it]"]
+    plain = ["expert: 251.3 +/- 20.1 (spread) over 100 episodes", "landed 97 | crashed 2 | hovered 1",
+             "off the road by t=200: BC 92%, DAgger 0%, expert 0%"]
+    assert tqdm_lines(bars) == bars
+    assert tqdm_lines(plain) == []
+
+
+def test_exercise_problems_names_what_is_missing():
+    def cell(source, in_solution=False):
+        return {"kind": "cell", "id": "", "inSolution": in_solution, "source": source,
+                "solutionCode": "", "solutionShown": False}
+
+    def solution(code="def f(): return 1", shown=False):
+        return {"kind": "solution", "id": "s", "inSolution": False, "source": "",
+                "solutionCode": code, "solutionShown": shown}
+
+    def exercise(name):
+        return {"kind": "exercise", "id": name, "inSolution": False, "source": "",
+                "solutionCode": "", "solutionShown": False}
+
+    good = [exercise("a"), cell("def f():\n    raise NotImplementedError"), solution(),
+            cell("def f(): return 1", in_solution=True), cell("check_f(f)")]
+    assert exercise_problems(good) == []
+    assert exercise_problems(good[:4]) == ["a: no check"]
+    assert exercise_problems([good[0], *good[2:]]) == ["a: no stub"]
+    assert exercise_problems([*good[:2], good[4]]) == ["a: no solution"]
+    shown = [good[0], good[1], solution(shown=True), good[4]]
+    assert exercise_problems(shown) == ["a: its solution code is shown before the reader opens it"]
+    # the second exercise's parts do not count for the first
+    assert exercise_problems([exercise("a"), exercise("b"), *good[1:]]) == [
+        "a: no stub", "a: no solution", "a: no check"]

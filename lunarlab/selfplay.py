@@ -6,8 +6,8 @@ One file, read top to bottom:
    ablations turn off, checked when it is built;
 2. :data:`TRAINING_CONDITIONS` and :func:`draw_condition` state the training
    distribution of physical conditions (wind, gravity, a push at reset);
-3. :class:`SelfPlayNet` is the agent: the DAgger student's logits plus a value
-   head started from the expert, read together as Q-values;
+3. :class:`SelfPlayNet` is the agent: the DAgger student's policy and a critic
+   started from the expert's Q-network;
 4. :func:`play` flies agents on given (seed, condition) pairs and
    :func:`beats` says who won; :func:`pfsp_weights` picks opponents;
 5. :func:`safety_cost` and :func:`multi_objective_loss` are the enhanced
@@ -22,21 +22,16 @@ gravity, push); the one with the higher return wins. A tie is no win for
 either side.
 
 **The value the TD term learns.** The DAgger student's outputs are logits,
-not Q-values, so they cannot be bootstrapped from. The agent reads its two
-parts together as
-
-    Q(s, a) = V(s) + temperature * log pi(a | s),
-
-where ``pi = softmax(logits)`` comes from the student and ``V(s)`` is a value
-head started as a copy of the expert's Q-network (``V(s) = max_a Q_expert(s, a)``).
-The greedy action (the argmax of Q) is the student's, so generation 0 flies
-exactly like the DAgger student; the temperature is set so that the student's
-median gap between its best two log-probabilities matches the expert's median
-gap between its best two Q-values. Double DQN's n-step target then trains both
-parts: the value head learns what the states are worth under the new
-conditions, and the logits move where one action turns out better than
-another. Cross-entropy toward the expert's labels and a KL term toward the
-previous accepted generation keep the logits from drifting while they do.
+not Q-values, so they cannot be bootstrapped from. The agent is therefore two
+networks: the student's ``policy`` (logits; it flies, greedy action = argmax)
+and a ``critic`` of Q-values started as a copy of the expert's Q-network. The
+TD term (Double DQN's n-step target, on the enhanced reward, under the
+training conditions) trains the critic only. The policy learns from the
+critic by a cross-entropy toward the critic's greedy action on the states the
+learner itself visited ("critic" in the loss: DAgger with a teacher that keeps
+learning), held near where it started by the cross-entropy toward the
+expert's own labelled states and the KL term toward the previous accepted
+generation. Generation 0 flies exactly like the DAgger student.
 """
 
 from __future__ import annotations
@@ -56,14 +51,14 @@ from . import envs as _envs
 from .dqn import NStepWriter, ReplayBuffer, double_dqn_target
 from .envs import (DEV_SEEDS, MAX_STEPS, N_ACTIONS, TRAIN_SEED_LIMIT, VALIDATION_SEEDS, Perturbation,
                    check_seeds_allowed, make_env)
-from .imitation import demonstrations, score_gap
+from .imitation import demonstrations
 from .nets import PolicyNet
 from .progress import progress_bar
 from .rollout import scores_of
 
 OPPONENT_SELECTION = ("pfsp", "uniform", "last")
 CONDITION_KINDS = ("nominal", "wind", "gravity", "push")
-LOSS_TERMS = ("td", "cross-entropy", "kl", "safety", "entropy")
+LOSS_TERMS = ("td", "critic", "cross-entropy", "kl", "safety", "entropy")
 GATE_SEEDS = DEV_SEEDS[900:960]    # the gate's paired seeds: development seeds no benchmark row uses
 MATCH_SEEDS = DEV_SEEDS[960:1000]  # the league's win-rate matrix
 
@@ -87,17 +82,17 @@ class SelfPlayConfig:
     win_bonus: float = 20.0             # + on a won episode, - on a lost one (0: off)
     safety_cost: float = 1.0            # weight of the per-step safety cost (0: off)
     # multi-objective loss
-    td_weight: float = 0.05
-    ce_weight: float = 1.0
-    kl_weight: float = 1.0
-    safety_weight: float = 0.5
+    td_weight: float = 1.0              # the critic's TD loss (it touches the critic only)
+    critic_weight: float = 1.0          # policy: cross-entropy toward the critic's greedy action
+    ce_weight: float = 0.5              # policy: cross-entropy toward the expert's labels
+    kl_weight: float = 0.5              # policy: KL to the previous accepted generation
+    safety_weight: float = 0.1
     entropy_weight: float = 0.01
     danger_steps: int = 10              # actions this close before a crash count as catastrophic
     # gate
     gate: bool = True                   # False: every candidate joins the league
     gate_share: float = 0.55            # share of paired gate seeds the candidate must win
     # learning
-    temperature: float = 0.0            # 0: calibrated from the expert's score gaps (see the docstring)
     gamma: float = 0.99
     n_step: int = 3
     lr: float = 1e-4
@@ -129,8 +124,8 @@ class SelfPlayConfig:
         for name in ("league", "curriculum", "gate"):
             need(isinstance(getattr(self, name), bool), name, "must be True or False")
         need(self.opponents in OPPONENT_SELECTION, "opponents", f"allowed are {OPPONENT_SELECTION}")
-        for name in ("win_bonus", "safety_cost", "td_weight", "ce_weight", "kl_weight",
-                     "safety_weight", "entropy_weight", "temperature"):
+        for name in ("win_bonus", "safety_cost", "td_weight", "critic_weight", "ce_weight", "kl_weight",
+                     "safety_weight", "entropy_weight"):
             v = getattr(self, name)
             need(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0, name, "must be a number >= 0")
         need(0.5 <= self.gate_share <= 1.0, "gate_share", "must lie in [0.5, 1]")
@@ -156,6 +151,7 @@ ABLATIONS = {
     "win bonus": {"win_bonus": 0.0},
     "safety cost": {"safety_cost": 0.0},
     "td loss": {"td_weight": 0.0},
+    "critic loss": {"critic_weight": 0.0},
     "cross-entropy loss": {"ce_weight": 0.0},
     "kl loss": {"kl_weight": 0.0},
     "safety loss": {"safety_weight": 0.0},
@@ -169,12 +165,12 @@ ABLATIONS = {
 
 # The training distribution: each episode draws a kind, then its strength uniformly
 # in the range. Outside it, in the robustness suite: wind 15 with turbulence 1.5,
-# gravity -7 and a push of 3.
+# and gravity -7.
 TRAINING_CONDITIONS = {
     "nominal": {},
     "wind": {"wind_power": (0.0, 10.0), "turbulence_power": (0.0, 1.0)},
     "gravity": {"gravity": (-11.5, -8.5)},
-    "push": {"push": (0.5, 2.0)},
+    "push": {"push": (0.5, 3.0)},
 }
 
 
@@ -207,31 +203,25 @@ def in_training_distribution(p: Perturbation) -> bool:
 # ------------------------------------------------------------ the agent
 
 class SelfPlayNet(nn.Module):
-    """Q(s, a) = V(s) + temperature * log softmax(logits)(a): see the module docstring.
+    """The self-play agent: a policy that flies and a critic that learns values.
 
     ``policy`` is a :class:`PolicyNet` of logits (started from the DAgger
-    student), ``value`` a :class:`PolicyNet` whose max over its outputs is V
-    (started from the expert). ``forward`` returns the Q-values, so the agent
-    plugs into every rollout and evaluation; its argmax is the policy's.
+    student), ``critic`` a :class:`PolicyNet` of Q-values (started from the
+    expert). ``forward`` returns the policy's logits, so the agent plugs into
+    every rollout and evaluation like any other.
     """
 
-    def __init__(self, policy: PolicyNet, value: PolicyNet, temperature: float):
+    def __init__(self, policy: PolicyNet, critic: PolicyNet):
         super().__init__()
-        self.policy, self.value = policy, value
-        self.register_buffer("temperature", torch.tensor(float(temperature)))
-
-    def q_values(self, obs: torch.Tensor, logits: torch.Tensor | None = None) -> torch.Tensor:
-        logits = self.policy(obs) if logits is None else logits
-        v = self.value(obs).max(dim=1, keepdim=True).values
-        return v + self.temperature * F.log_softmax(logits, dim=1)
+        self.policy, self.critic = policy, critic
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.q_values(obs)
+        return self.policy(obs)
 
 
 def make_agent(hidden: Sequence[int] = (128, 128)) -> SelfPlayNet:
     """An untrained agent of the right shape, to load a state dict into."""
-    return SelfPlayNet(PolicyNet(hidden), PolicyNet(hidden), 1.0)
+    return SelfPlayNet(PolicyNet(hidden), PolicyNet(hidden))
 
 
 def load_agent(state_dict: dict) -> SelfPlayNet:
@@ -240,14 +230,6 @@ def load_agent(state_dict: dict) -> SelfPlayNet:
     net = make_agent(hidden)
     net.load_state_dict(state_dict)
     return net.eval()
-
-
-def calibrated_temperature(student: nn.Module, expert: nn.Module, observations: np.ndarray) -> float:
-    """Median expert Q-gap (best minus second best) over the median student log-prob gap."""
-    expert_gap = np.median(score_gap(scores_of(expert, observations)))
-    logits = torch.from_numpy(scores_of(student, observations))
-    student_gap = np.median(score_gap(F.log_softmax(logits, dim=1).numpy()))
-    return float(expert_gap / max(student_gap, 1e-6))
 
 
 # ------------------------------------------------------------ matches
@@ -332,34 +314,37 @@ def kl_to_previous(previous_logits: torch.Tensor, logits: torch.Tensor) -> torch
 
 def multi_objective_loss(net: SelfPlayNet, target: SelfPlayNet, previous: SelfPlayNet, batch, demo,
                          cfg: SelfPlayConfig) -> tuple[torch.Tensor, dict[str, float]]:
-    """The weighted sum of the five terms, and each term's value (for the history).
+    """The weighted sum of the six terms, and each term's value (for the history).
 
     ``batch``: replayed transitions (obs, action, n-step return, next obs, done,
     discount, danger); ``demo``: expert-labelled states (obs, action).
     """
     obs, action, ret, next_obs, done, discount, danger = batch
-    logits = net.policy(obs)
-    log_pi = F.log_softmax(logits, dim=1)
-    pi = log_pi.exp()
-    # TD: Double DQN on Q = V + temperature * log pi, the online net picks a', the target scores it
-    q = net.q_values(obs, logits).gather(1, action.unsqueeze(1)).squeeze(1)
+    # TD (critic only): Double DQN, the online critic picks a', the target critic scores it
+    q_all = net.critic(obs)
+    q = q_all.gather(1, action.unsqueeze(1)).squeeze(1)
     with torch.no_grad():
-        y = double_dqn_target(ret, net.policy(next_obs), target.q_values(next_obs), done, discount)
+        y = double_dqn_target(ret, net.critic(next_obs), target.critic(next_obs), done, discount)
     td = F.mse_loss(q, y)
-    # imitation: cross-entropy toward the expert's labels
+    # the policy learns the critic's greedy action on the learner's own states
+    logits = net.policy(obs)
+    critic_ce = F.cross_entropy(logits, q_all.detach().argmax(dim=1))
+    # imitation: cross-entropy toward the expert's labels on its own states
     ce = F.cross_entropy(net.policy(demo[0]), demo[1])
     # KL(previous || current) on the replayed states
     with torch.no_grad():
         previous_logits = previous.policy(obs)
     kl = kl_to_previous(previous_logits, logits)
-    # safety: push down the probability of actions taken just before a crash
+    # safety: lower the probability of the actions taken just before a crash
+    log_pi = F.log_softmax(logits, dim=1)
+    pi = log_pi.exp()
     p_taken = pi.gather(1, action.unsqueeze(1)).squeeze(1)
-    safety = -(torch.log1p(-p_taken.clamp(max=1 - 1e-4)) * danger).sum() / danger.sum().clamp(min=1.0)
+    safety = (p_taken * danger).sum() / danger.sum().clamp(min=1.0)
     entropy = -(pi * log_pi).sum(dim=1).mean()
-    loss = (cfg.td_weight * td + cfg.ce_weight * ce + cfg.kl_weight * kl
+    loss = (cfg.td_weight * td + cfg.critic_weight * critic_ce + cfg.ce_weight * ce + cfg.kl_weight * kl
             + cfg.safety_weight * safety - cfg.entropy_weight * entropy)
-    terms = {"td": td.item(), "cross-entropy": ce.item(), "kl": kl.item(), "safety": safety.item(),
-             "entropy": entropy.item()}
+    terms = {"td": td.item(), "critic": critic_ce.item(), "cross-entropy": ce.item(), "kl": kl.item(),
+             "safety": safety.item(), "entropy": entropy.item()}
     return loss, terms
 
 
@@ -397,8 +382,7 @@ def train_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig =
 
     # --- the start: student logits + a value head copied from the expert
     demo = demonstrations(expert, range(cfg.demo_seed_offset, cfg.demo_seed_offset + cfg.demo_episodes))
-    temperature = cfg.temperature or calibrated_temperature(start, expert, demo.observations)
-    net = SelfPlayNet(copy.deepcopy(start), copy.deepcopy(expert), temperature).train()
+    net = SelfPlayNet(copy.deepcopy(start), copy.deepcopy(expert)).train()
     target = copy.deepcopy(net).eval()
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     demo_obs, demo_act = torch.from_numpy(demo.observations), torch.from_numpy(demo.actions).long()
@@ -416,7 +400,7 @@ def train_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig =
     kind_losses = {k: [] for k in CONDITION_KINDS}
 
     history: dict[str, Any] = {
-        "temperature": temperature, "demo_states": len(demo), "loss_steps": [], **{f"loss {t}": [] for t in LOSS_TERMS},
+        "demo_states": len(demo), "loss_steps": [], **{f"loss {t}": [] for t in LOSS_TERMS},
         "generation": [0], "gate_share": [float("nan")], "accepted": [True],
         "gate_mean": [float(champion_gate.mean())], "validation_mean": [],
         "opponent_counts": [], "kind_counts": [], "episode_returns": [], "episode_wins": []}

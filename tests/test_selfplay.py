@@ -38,7 +38,7 @@ def test_every_ablation_switches_off_exactly_its_component():
         off = base.without(name)
         changed = {f.name for f in dataclasses.fields(base) if getattr(off, f.name) != getattr(base, f.name)}
         assert changed == set(change), name
-    for term in ("td", "cross-entropy", "kl", "safety"):
+    for term in ("td", "critic", "cross-entropy", "kl", "safety"):
         assert any(f"{term} loss" == name for name in ABLATIONS), term
     assert "competition" in ABLATIONS and "safety cost" in ABLATIONS
 
@@ -71,16 +71,13 @@ def test_beats_and_the_win_rate_matrix():
     assert np.allclose(np.diag(m), 0) and np.isclose(m[0, 1], 1 / 3) and np.isclose(m[1, 0], 1 / 3)
 
 
-def test_agent_acts_like_its_policy_and_reads_q_from_value_and_log_pi():
-    policy, value = nets()
-    agent = SelfPlayNet(policy, value, temperature=2.0)
+def test_agent_flies_its_policy_and_keeps_a_critic():
+    policy, critic = nets()
+    agent = SelfPlayNet(policy, critic)
     obs = torch.randn(16, 8)
-    q = agent(obs)
-    assert torch.equal(q.argmax(1), policy(obs).argmax(1))
-    expected = value(obs).max(1, keepdim=True).values + 2.0 * torch.log_softmax(policy(obs), 1)
-    assert torch.allclose(q, expected)
+    assert torch.equal(agent(obs), policy(obs))
     again = selfplay.load_agent(agent.state_dict())
-    assert torch.allclose(again(obs), q)
+    assert torch.allclose(again(obs), agent(obs)) and torch.allclose(again.critic(obs), critic(obs))
 
 
 def test_safety_cost_is_zero_when_calm_and_grows_with_danger():
@@ -103,19 +100,20 @@ def _batch(n=32, seed=0):
 
 def test_multi_objective_loss_weights_each_term():
     policy, value = nets()
-    agent = SelfPlayNet(policy, value, 1.0)
+    agent = SelfPlayNet(policy, value)
     batch, demo = _batch()
-    zero = {f"{t}_weight": 0.0 for t in ("td", "ce", "kl", "safety", "entropy")}
+    zero = {f"{t}_weight": 0.0 for t in ("td", "critic", "ce", "kl", "safety", "entropy")}
     _, terms = selfplay.multi_objective_loss(agent, agent, agent, batch, demo, SelfPlayConfig())
     assert abs(terms["kl"]) < 1e-6   # the previous generation is the agent itself
     assert set(terms) == set(selfplay.LOSS_TERMS)
-    sign = {"td": 1, "ce": 1, "kl": 1, "safety": 1, "entropy": -1}
-    key = {"td": "td", "ce": "cross-entropy", "kl": "kl", "safety": "safety", "entropy": "entropy"}
+    sign = {"td": 1, "critic": 1, "ce": 1, "kl": 1, "safety": 1, "entropy": -1}
+    key = {"td": "td", "critic": "critic", "ce": "cross-entropy", "kl": "kl", "safety": "safety",
+           "entropy": "entropy"}
     for t in sign:
         only = SelfPlayConfig(**{**zero, f"{t}_weight": 1.0})
         loss, terms = selfplay.multi_objective_loss(agent, agent, agent, batch, demo, only)
         assert np.isclose(loss.item(), sign[t] * terms[key[t]], rtol=1e-5, atol=1e-6), t
-    other = SelfPlayNet(*nets(1), 1.0)
+    other = SelfPlayNet(*nets(1))
     _, terms = selfplay.multi_objective_loss(agent, agent, other, batch, demo, SelfPlayConfig())
     assert terms["kl"] > 0
 

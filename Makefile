@@ -40,7 +40,10 @@ LAB_DIR = $(if $(FULL),_build/notebooks,student)
 lab: $(BIN)/.installed
 	$(BIN)/python -m lunarlab.book $(if $(FULL),notebooks,student) --out $(LAB_DIR)
 	$(BIN)/python -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (lunarlab)" >/dev/null
-	JUPYTER_PREFER_ENV_PATH=1 $(BIN)/jupyter lab --ServerApp.root_dir=$(LAB_DIR) $(LAB_ARGS)
+	JUPYTER_PREFER_ENV_PATH=1 $(BIN)/jupyter lab --ServerApp.root_dir=$(LAB_DIR) $(ALLOW_ROOT) $(LAB_ARGS)
+
+# Jupyter refuses to run as root unless told; containers (CI, this course's machines) run as root.
+ALLOW_ROOT = $(if $(filter 0,$(shell id -u)),--allow-root)
 
 # Pages written by the build and by nbval keep no progress bars (lunarlab/progress.py).
 html nbval: export LUNARLAB_PROGRESS := 0

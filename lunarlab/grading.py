@@ -32,7 +32,7 @@ from .book import ROOT, chapters
 
 CORRECT, WRONG, NOT_ATTEMPTED = "correct", "wrong", "not attempted"
 
-EXERCISE = re.compile(r"^(`{3,}|:{3,})\{exercise\}[ \t]*(?P<title>[^\n]*)\n(?P<options>(?::[^\n]*\n)*)", re.M)
+EXERCISE = re.compile(r"^(`{3,}|:{3,})\{exercise(?:-start)?\}[ \t]*(?P<title>[^\n]*)\n(?P<options>(?::[^\n]*\n)*)", re.M)
 LABEL = re.compile(r"^:label:[ \t]*(\S+)", re.M)
 CHECK_CALL = re.compile(r"(?<![\w.])(check_\w+)\s*\(")  # a call, e.g. `check_x(f)` or `verdict = check_x(f)`
 ANSI = re.compile(r"\x1b\[[0-9;]*m")
@@ -153,7 +153,7 @@ def verdict_of(cell) -> tuple[str, str]:
         if err.ename == "ExerciseFailed":
             lines = ANSI.sub("", err.evalue).splitlines() or [""]
             return WRONG, textwrap.dedent("\n".join(lines[1:])).strip() or lines[0]
-        if err.ename == "CellTimeoutError":
+        if err.ename == "NotRun":
             return WRONG, err.evalue
         return WRONG, f"your code raised an error inside the check: {_error(err)}"
     text = ANSI.sub("", "".join(_text(o) for o in cell.get("outputs", [])))
@@ -166,24 +166,28 @@ def verdict_of(cell) -> tuple[str, str]:
 
 def grade(path: Path, timeout: int = 1800) -> Grade:
     """Run the notebook at ``path`` from its folder and grade each exercise."""
+    import nbformat
     from nbclient import NotebookClient
-    from nbclient.exceptions import CellTimeoutError
+    from nbclient.exceptions import CellTimeoutError, DeadKernelError
 
     path = Path(path).resolve()
     nb, chapter = load_chapter(path)
     exercises = find_exercises(nb)
     if exercises:
+        for cell in nb.cells:  # outputs saved with the file are not this run's: a stale pass must not count
+            if cell.cell_type == "code":
+                cell.outputs, cell.execution_count = [], None
         os.environ.setdefault("LUNARLAB_PROGRESS", "0")  # no progress bars in outputs nobody reads
         client = NotebookClient(nb, timeout=timeout, kernel_name="python3", allow_errors=True,
                                 resources={"metadata": {"path": str(path.parent)}})
         try:
             client.execute()
-        except CellTimeoutError as exc:  # the rest of the notebook did not run: no verdict for it
+        except (CellTimeoutError, DeadKernelError) as exc:  # the rest did not run: no verdict for it
             for e in exercises:
                 if e.check_cell is not None and not nb.cells[e.check_cell].get("outputs"):
-                    nb.cells[e.check_cell].outputs = [{"output_type": "error", "ename": "CellTimeoutError",
-                                                       "evalue": f"not run: {exc}".splitlines()[0],
-                                                       "traceback": []}]
+                    reason = f"not run: {type(exc).__name__}: {exc}".splitlines()[0]
+                    nb.cells[e.check_cell].outputs = [nbformat.from_dict(
+                        {"output_type": "error", "ename": "NotRun", "evalue": reason, "traceback": []})]
     checks = set()
     for e in exercises:
         if e.check_cell is None:

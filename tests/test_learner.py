@@ -236,3 +236,18 @@ def test_verdicts_from_check_cell_outputs():
     assert grading.verdict_of(cell(typo)) == (grading.WRONG, "your code raised an error inside the check: "
                                                              "TypeError: unsupported operand")
     assert grading.verdict_of(cell())[0] == grading.WRONG  # a check cell that printed nothing gives no pass
+
+
+def test_a_check_that_never_ran_is_no_pass(tmp_path):
+    """A timeout stops the run: the checks after it get a verdict that says so, not a pass (nor a saved one)."""
+    book.write_edition(tmp_path, student=True)
+    path = tmp_path / "01-mdp.ipynb"
+    nb = nbformat.read(path, as_version=4)
+    nb.cells.insert(1, nbformat.v4.new_code_cell("import time\ntime.sleep(60)"))
+    for e in grading.find_exercises(nb):  # outputs saved from an earlier run, claiming a pass
+        nb.cells[e.check_cell].outputs = [nbformat.v4.new_output(
+            "execute_result", {"text/plain": "[x] correct: all checks passed."}, execution_count=1)]
+    nbformat.write(nb, path)
+    result = grading.grade(path, timeout=3)
+    assert result.exercises and all(e.verdict == grading.WRONG and "not run" in e.detail for e in result.exercises)
+    assert not result.passed

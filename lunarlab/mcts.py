@@ -3,15 +3,20 @@ MCTS self-play: a network that learns from its own planner.
 
 The planner (AlphaZero's PUCT, with rollouts as in the source report):
 
-1. **select**: from the root, follow the action with the highest PUCT score
+1. **select**: restore the real state into the planner's private simulator;
+   from the root, step the action with the highest PUCT score
    ``Q(s, a) + c * P(s, a) * sqrt(N(s)) / (1 + N(s, a))`` until an action
-   that has never been tried;
-2. **expand**: restore the node's snapshot into the planner's private
-   simulator, step that action, store the new node (its snapshot and the
-   network's priors there);
+   that has never been tried (or the episode ends);
+2. **expand**: store a new node there, with the network's priors;
 3. **evaluate**: a rollout of ``rollout_steps`` steps with the network's
    greedy actions (and, optionally, a learned value at its end);
-4. **back up**: add the edge rewards and the rollout return up the path.
+4. **back up**: add this simulation's rewards and rollout return up the path.
+
+The tree is open-loop: a node is an action sequence from the real state, and
+every simulation steps it again from there, with fresh engine noise. So a
+subtree kept for the next real step stays true to the real world. (A tree
+that stored each node's simulated state instead drifted away from the real
+lander over a few reused steps, and crashed it.)
 
 After ``simulations`` rounds the real environment takes the most visited
 root action. The priors are the network's softmax of ``logits / temperature``:
@@ -29,6 +34,7 @@ the tree (MuZero's rule), so ``c_puct`` does not depend on the reward scale.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from typing import Callable, Mapping, Sequence
@@ -37,7 +43,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from .envs import MAX_STEPS, N_ACTIONS, Perturbation, make_env
+from .envs import (MAX_STEPS, N_ACTIONS, Perturbation, check_seeds_allowed, check_training_seed, make_env,
+                   training_seeds)
 from .nets import PolicyNet
 from .progress import progress_bar
 from .rollout import Agent, Episode, scores_of
@@ -109,19 +116,16 @@ def fast_scores(agent: Agent) -> Callable[[np.ndarray], np.ndarray]:
 # ------------------------------------------------------------ the tree
 
 class Node:
-    """A state in the tree: its snapshot, and per action the prior, visits, value sum,
-    edge reward and child (None until expanded; ``done[a]`` marks a finished episode)."""
+    """A node of the tree (an action sequence from the root): per action the prior,
+    visits, value sum and child (None until expanded)."""
 
-    __slots__ = ("snap", "prior", "N", "W", "R", "children", "done")
+    __slots__ = ("prior", "N", "W", "children")
 
-    def __init__(self, snap, prior: np.ndarray):
-        self.snap = snap
+    def __init__(self, prior: np.ndarray | None):
         self.prior = prior
         self.N = np.zeros(N_ACTIONS)
         self.W = np.zeros(N_ACTIONS)
-        self.R = np.zeros(N_ACTIONS)
         self.children: list[Node | None] = [None] * N_ACTIONS
-        self.done = [False] * N_ACTIONS
 
     @property
     def visits(self) -> float:
@@ -159,25 +163,30 @@ def puct_scores(node: Node, bounds: MinMax, c_puct: float) -> np.ndarray:
     return bounds.normalize(q) + explore
 
 
-def select(root: Node, bounds: MinMax, c_puct: float) -> list[tuple[Node, int]]:
-    """The path of (node, action) pairs from the root to the first unexpanded action
-    (or to an action whose episode ended, which is re-scored without stepping)."""
-    path, node = [], root
+def select(root: Node, sim: Simulator, bounds: MinMax, c_puct: float):
+    """Step the simulator from the root along the highest PUCT scores to the first
+    untried action, or until the episode ends. Returns the path of (node, action)
+    pairs, the rewards met on it, the last observation and whether the episode ended."""
+    path, rewards, node = [], [], root
     while True:
         a = int(np.argmax(puct_scores(node, bounds, c_puct)))
+        obs, r, terminated, truncated = sim.step(a)
         path.append((node, a))
+        rewards.append(r)
         child = node.children[a]
-        if child is None:
-            return path
+        if terminated or truncated or child is None:
+            return path, rewards, obs, terminated or truncated
         node = child
 
 
-def backup(path: list[tuple[Node, int]], leaf_return: float, bounds: MinMax, gamma: float) -> None:
+def backup(path: list[tuple[Node, int]], rewards: Sequence[float], leaf_return: float,
+           bounds: MinMax, gamma: float) -> None:
     """Add the simulated return to every edge on the path, from the leaf up:
-    ``G <- R(s, a) + gamma * G`` at each edge, then ``N += 1``, ``W += G``."""
+    ``G <- r + gamma * G`` at each edge (r: the reward met there in this
+    simulation), then ``N += 1``, ``W += G``."""
     g = leaf_return
-    for node, a in reversed(path):
-        g = node.R[a] + gamma * g
+    for (node, a), r in zip(reversed(path), reversed(rewards)):
+        g = r + gamma * g
         node.N[a] += 1
         node.W[a] += g
         bounds.update(node.W[a] / node.N[a])
@@ -207,6 +216,7 @@ class _Tree:
                              iterations=config.solver_iterations)
         self.obs = obs
         self.root: Node | None = None
+        self.root_snap = None
         self.bounds = MinMax()
         self.trace = {"obs": [obs.copy()], "act": [], "rew": [], "visits": [], "priors": [], "values": []}
         self.terminated = self.truncated = False
@@ -223,6 +233,7 @@ def plan_episodes(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSC
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("plan_episodes needs at least one seed")
+    check_seeds_allowed(seeds)
     if config.leaf_value == "value" and value is None:
         raise ValueError("leaf_value='value' needs a value network (value=...)")
     net = fast_scores(prior)
@@ -257,15 +268,14 @@ def plan_episodes(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSC
 
 
 def _new_roots(live: list[_Tree], net, config: MCTSConfig) -> None:
-    """A root at the real state of each tree: the kept subtree (its snapshot set to the
-    real state) or a fresh node with the network's priors (one batched call)."""
-    fresh = [tr for tr in live if tr.root is None]
-    if fresh:
-        priors = softened_priors(net(np.stack([tr.obs for tr in fresh])), config.prior_temperature)
-        for tr, p in zip(fresh, priors):
-            tr.root, tr.bounds = Node(snapshot(tr.real), p), MinMax()
-    for tr in live:
-        tr.root.snap = snapshot(tr.real)
+    """A root at the real state of each tree: the kept subtree or a fresh node, and
+    the network's priors at the real state (one batched call)."""
+    priors = softened_priors(net(np.stack([tr.obs for tr in live])), config.prior_temperature)
+    for tr, p in zip(live, priors):
+        if tr.root is None:
+            tr.root, tr.bounds = Node(p), MinMax()
+        tr.root.prior = p
+        tr.root_snap = snapshot(tr.real)
         if config.root_noise > 0:
             d = tr.sim.rng.dirichlet([config.dirichlet_alpha] * N_ACTIONS)
             tr.root.prior = (1 - config.root_noise) * tr.root.prior + config.root_noise * d
@@ -273,31 +283,21 @@ def _new_roots(live: list[_Tree], net, config: MCTSConfig) -> None:
 
 def _simulate(live: list[_Tree], net, value_fn, config: MCTSConfig) -> None:
     """One simulation in every tree: select and expand each, then roll all out in lockstep."""
-    paths, leaves, obs, returns, alive, discount = [], [], [], [], [], []
+    paths, rewards, obs, alive = [], [], [], []
     for tr in live:
-        path = select(tr.root, tr.bounds, config.c_puct)
-        node, a = path[-1]
+        tr.sim.restore(tr.root_snap)
+        path, rs, o, ended = select(tr.root, tr.sim, tr.bounds, config.c_puct)
         paths.append(path)
-        if node.done[a]:                       # a finished episode: no step, no rollout
-            leaves.append(None)
-            obs.append(tr.obs)
-            alive.append(False)
-        else:
-            tr.sim.restore(node.snap)
-            o, r, term, trunc = tr.sim.step(a)
-            node.R[a] = r
-            node.done[a] = term or trunc
-            leaves.append((node, a))
-            obs.append(o)
-            alive.append(not (term or trunc))
-        returns.append(0.0)
-        discount.append(1.0)
+        rewards.append(rs)
+        obs.append(o)
+        alive.append(not ended)
+    returns, discount = [0.0] * len(live), [1.0] * len(live)
     obs = np.stack(obs)
     scores = net(obs)
-    for i, tr in enumerate(live):             # the new nodes, with their priors
-        if leaves[i] is not None and alive[i]:
-            node, a = leaves[i]
-            node.children[a] = Node(tr.sim.snapshot(), softened_priors(scores[i:i + 1], config.prior_temperature)[0])
+    for i, (path, rs) in enumerate(zip(paths, rewards)):   # the new nodes, with their priors
+        node, a = path[-1]
+        if alive[i] and node.children[a] is None:
+            node.children[a] = Node(softened_priors(scores[i:i + 1], config.prior_temperature)[0])
     for _ in range(config.rollout_steps):
         idx = [i for i in range(len(live)) if alive[i]]
         if not idx:
@@ -321,8 +321,8 @@ def _simulate(live: list[_Tree], net, value_fn, config: MCTSConfig) -> None:
         for i in range(len(live)):
             if alive[i]:
                 returns[i] += discount[i] * float(v[i])
-    for tr, path, g in zip(live, paths, returns):
-        backup(path, g, tr.bounds, config.gamma)
+    for tr, path, rs, g in zip(live, paths, rewards, returns):
+        backup(path, rs, g, tr.bounds, config.gamma)
 
 
 def _act(tr: _Tree, config: MCTSConfig, max_steps: int) -> None:
@@ -361,3 +361,175 @@ def plan_step(prior: Agent, env, seed: int, obs: np.ndarray, config: MCTSConfig 
         _simulate([tree], net, value_fn, config)
     tree.sim.close()
     return tree.root
+
+
+# ------------------------------------------------------------ the priors and cached planner evaluations
+
+WEAK_PRIOR_RANGE = (50.0, 150.0)
+
+
+def weak_prior(expert: nn.Module, candidates: int = 10) -> tuple[PolicyNet, dict]:
+    """The weak prior, by a rule fixed before any planner was run: behavioral cloning
+    from ONE expert demonstration (chapter 4's recipe otherwise), the demonstration
+    on training seed ``50_005 + k`` for k = 0, 1, 2, ...; the first clone whose
+    mean return on the validation seeds lies in ``WEAK_PRIOR_RANGE`` is kept.
+    Returns the network and {"k", "validation_mean", "config"}."""
+    from .evaluate import evaluate
+    from .envs import VALIDATION_SEEDS
+    from .imitation import ImitationConfig, train_student
+
+    tried = []
+    for k in range(candidates):
+        config = ImitationConfig(demo_episodes=1, dagger_iterations=0, seed_offset=50_000 + k)
+        student, _ = train_student("BC", expert, config)
+        score = evaluate(student, "weak prior", seeds=VALIDATION_SEEDS).mean
+        tried.append(round(score, 1))
+        if WEAK_PRIOR_RANGE[0] <= score <= WEAK_PRIOR_RANGE[1]:
+            return student, {"k": k, "validation_mean": score, "config": config, "tried": tried}
+    raise RuntimeError(f"no one-demonstration clone among {candidates} scored in {WEAK_PRIOR_RANGE} "
+                       f"on the validation seeds: {tried}")
+
+
+def planner_result(prior: Agent, name: str, seeds: Sequence[int], config: MCTSConfig = MCTSConfig(),
+                   perturbation: Perturbation | Mapping | None = None, value: Agent | None = None):
+    """Plan one episode per seed and score them as an :class:`~lunarlab.evaluate.EvalResult`,
+    through the artifact cache (the key: config, seeds, the networks' weights, this
+    module's and the simulator's source). Also returns the planning record: root
+    visits per step, and the wall time."""
+    import time
+
+    import lunarlab.mcts as this_module
+    import lunarlab.simulator as simulator_module
+    from .artifacts import cached, fingerprint
+    from .evaluate import from_episodes
+
+    seeds = [int(s) for s in seeds]
+    check_seeds_allowed(seeds)
+    key = {"config": dataclasses.asdict(config), "seeds": seeds,
+           "perturbation": dataclasses.asdict(Perturbation.from_any(perturbation)),
+           "prior": fingerprint(prior) if isinstance(prior, nn.Module) else repr(prior),
+           "value": fingerprint(value) if isinstance(value, nn.Module) else None}
+
+    def build(_):
+        start = time.perf_counter()
+        out = plan_episodes(prior, seeds, config, perturbation, value=value)
+        seconds = time.perf_counter() - start
+        return {"episodes": [dict(seed=e.seed, observations=torch.from_numpy(e.observations),
+                                  actions=torch.from_numpy(e.actions), rewards=torch.from_numpy(e.rewards),
+                                  terminated=e.terminated, truncated=e.truncated) for e in out.episodes],
+                "visits": [torch.from_numpy(v) for v in out.visits], "seconds": seconds,
+                "simulations": out.simulations}
+
+    art = cached("mcts-eval", key, build, code=[this_module, simulator_module])
+    episodes = [Episode(seed=e["seed"], observations=e["observations"].numpy(), actions=e["actions"].numpy(),
+                        rewards=e["rewards"].numpy(), terminated=e["terminated"], truncated=e["truncated"])
+                for e in art["episodes"]]
+    record = {"visits": [v.numpy() for v in art["visits"]], "seconds": art["seconds"],
+              "decisions": sum(len(e) for e in episodes), "simulations": art["simulations"]}
+    return from_episodes(episodes, name, perturbation), record
+
+
+# ------------------------------------------------------------ MCTS self-play
+
+@dataclasses.dataclass(frozen=True)
+class SelfPlayConfig:
+    generations: int = 4           # at most 6 (the issue's bar)
+    episodes: int = 8              # planned episodes per generation, on training seeds
+    mcts: MCTSConfig = MCTSConfig(simulations=16, root_noise=0.25)
+    target_temperature: float = 1.0  # training target = visits ** (1 / T), normalised
+    updates: int = 1500            # gradient steps per generation (warm start)
+    batch_size: int = 128
+    lr: float = 1e-3
+    dev_episodes: int = 30         # development seeds that pick the best generation
+    seed_offset: int = 70_000      # first training seed of the planned episodes
+    seed: int = 0                  # torch seed (minibatches)
+
+    def __post_init__(self):
+        if not 1 <= int(self.generations) <= 6:
+            raise ValueError(f"generations must lie in 1..6, got {self.generations}")
+        for name in ("episodes", "updates", "batch_size", "dev_episodes"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if not (self.target_temperature > 0 and self.lr > 0):
+            raise ValueError("target_temperature and lr must be positive")
+        check_training_seed(self.seed_offset)
+        check_training_seed(self.seed_offset + self.generations * self.episodes - 1)
+
+
+def visit_targets(visits: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+    """Root visit counts to a training distribution: ``N ** (1 / T)``, normalised per row."""
+    v = np.asarray(visits, dtype=np.float64) ** (1.0 / temperature)
+    return v / v.sum(axis=1, keepdims=True)
+
+
+def distill(net: nn.Module, obs: np.ndarray, targets: np.ndarray, config: SelfPlayConfig,
+            generator: torch.Generator) -> list[float]:
+    """Cross-entropy of the network's softmax against the search's visit distribution."""
+    x, y = torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(targets, dtype=torch.float32)
+    optimizer = torch.optim.Adam(net.parameters(), lr=config.lr)
+    losses = []
+    net.train()
+    for _ in range(config.updates):
+        idx = torch.randint(len(x), (config.batch_size,), generator=generator)
+        loss = -(y[idx] * torch.log_softmax(net(x[idx]), dim=1)).sum(dim=1).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    net.eval()
+    return losses
+
+
+def mcts_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(), progress: bool = True) -> dict:
+    """MCTS self-play, no expert labels: each generation (1) plans episodes with the
+    current network as prior, (2) adds (state, visit distribution) to the buffer,
+    (3) trains the network on the whole buffer by cross-entropy, (4) scores it
+    greedily on development seeds; the best generation (0 = the start) is kept."""
+    from .envs import dev_seeds
+    from .evaluate import evaluate
+
+    torch.manual_seed(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    net = copy.deepcopy(prior).eval()
+    dev = dev_seeds(config.dev_episodes)
+    start = evaluate(net, "generation 0", seeds=dev)
+    history = {"dev_mean": [start.mean], "planned_mean": [], "planned_landed": [], "loss": [],
+               "states": [], "actions": []}
+    best, best_state = start.mean, copy.deepcopy(net.state_dict())
+    buffer_obs, buffer_targets = [], []
+    for g in progress_bar(range(config.generations), desc="self-play", disable=not progress):
+        seeds = training_seeds(config.episodes, config.seed_offset + g * config.episodes)
+        mcts = dataclasses.replace(config.mcts, seed=config.mcts.seed + g)
+        planned = plan_episodes(net, seeds, mcts)                                # 1. plan
+        for e, v in zip(planned.episodes, planned.visits):                       # 2. store
+            buffer_obs.append(e.observations[:-1])
+            buffer_targets.append(visit_targets(v, config.target_temperature))
+        history["planned_mean"].append(float(np.mean([e.ret for e in planned.episodes])))
+        history["planned_landed"].append(sum(e.outcome == "landed" for e in planned.episodes))
+        history["actions"].append(np.bincount(np.concatenate([e.actions for e in planned.episodes]),
+                                              minlength=N_ACTIONS).tolist())
+        losses = distill(net, np.concatenate(buffer_obs), np.concatenate(buffer_targets),  # 3. train
+                         config, generator)
+        history["loss"].append(losses)
+        history["states"].append(int(sum(len(o) for o in buffer_obs)))
+        score = evaluate(net, f"generation {g + 1}", seeds=dev).mean                # 4. evaluate
+        history["dev_mean"].append(score)
+        if score > best:
+            best, best_state = score, copy.deepcopy(net.state_dict())
+    history["best_generation"] = int(np.argmax(history["dev_mean"]))
+    return {"state_dict": best_state, "history": history}
+
+
+def train_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(),
+                    progress: bool = True) -> tuple[PolicyNet, dict]:
+    """:func:`mcts_self_play` through the artifact cache (key: config, prior's weights, code)."""
+    import lunarlab.mcts as this_module
+    import lunarlab.simulator as simulator_module
+    from .artifacts import cached, fingerprint
+
+    key = {"config": dataclasses.asdict(config), "prior": fingerprint(prior)}
+    art = cached("mcts-self-play", key, lambda _: mcts_self_play(prior, config, progress),
+                 code=[this_module, simulator_module])
+    net = PolicyNet(prior.hidden)
+    net.load_state_dict(art["state_dict"])
+    return net.eval(), art["history"]

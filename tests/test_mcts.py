@@ -6,6 +6,7 @@ from lunarlab.envs import make_env
 from lunarlab.mcts import (MCTSConfig, MinMax, Node, backup, fast_scores, plan_episodes, plan_step,
                            puct_scores, select, softened_priors)
 from lunarlab.nets import PolicyNet
+from lunarlab.simulator import Simulator, snapshot
 from lunarlab.rollout import scores_of
 
 
@@ -31,14 +32,17 @@ def test_fast_scores_match_the_network():
 
 
 def test_backup_adds_rewards_up_the_path_and_puct_prefers_the_prior_when_untried():
-    root = Node(None, np.array([0.1, 0.6, 0.2, 0.1]))
+    root = Node(np.array([0.1, 0.6, 0.2, 0.1]))
     bounds = MinMax()
-    path = select(root, bounds, 1.0)
-    assert path == [(root, 1)]                      # all untried: the prior decides
-    child = Node(None, np.full(4, 0.25))
+    env = make_env()
+    env.reset(seed=3)
+    sim = Simulator(3)
+    sim.restore(snapshot(env))
+    path, rewards, obs, ended = select(root, sim, bounds, 1.0)
+    assert path == [(root, 1)] and len(rewards) == 1 and obs.shape == (8,) and not ended
+    child = Node(np.full(4, 0.25))
     root.children[1] = child
-    root.R[1], child.R[3] = 2.0, -1.0
-    backup([(root, 1), (child, 3)], 10.0, bounds, gamma=0.5)
+    backup([(root, 1), (child, 3)], [2.0, -1.0], 10.0, bounds, gamma=0.5)
     assert child.N[3] == 1 and child.W[3] == pytest.approx(-1.0 + 0.5 * 10.0)
     assert root.N[1] == 1 and root.W[1] == pytest.approx(2.0 + 0.5 * 4.0)
     scores = puct_scores(root, bounds, 1.0)

@@ -139,6 +139,62 @@ def check_double_dqn_target(student: Callable) -> Verdict:
     return run_check("Double DQN target", student, cases, atol=1e-4)
 
 
+def reference_huber(prediction, target, delta=1.0):
+    """Mean Huber loss: 0.5 x^2 where |x| <= delta, delta (|x| - 0.5 delta) beyond."""
+    import torch
+
+    x = (prediction - target).abs()
+    return torch.where(x <= delta, 0.5 * x ** 2, delta * (x - 0.5 * delta)).mean()
+
+
+def check_huber(student: Callable) -> Verdict:
+    """Exercise 3a: the Huber loss, for any threshold delta."""
+    import torch
+
+    g = torch.Generator().manual_seed(2)
+    cases = []
+    for n, scale, delta in ((1, 0.3, 1.0), (8, 5.0, 1.0), (50, 3.0, 2.0), (20, 10.0, 0.5)):
+        pred, target = torch.randn(n, generator=g) * scale, torch.randn(n, generator=g) * scale
+        cases.append(((pred, target, delta), float(reference_huber(pred, target, delta))))
+    as_float = lambda e, a: _close(e, float(a) if hasattr(a, "__float__") else a, 1e-5)
+    return run_check("Huber loss", student, cases, compare=as_float)
+
+
+def reference_n_step_returns(rewards, n, gamma, terminated):
+    """For each step t of one episode: the n-step return, the discount gamma ** m that
+    multiplies its bootstrap value (m = steps summed, fewer near the end) and whether
+    the bootstrap is dropped (1.0 only for the steps whose window reaches a real
+    termination; a time-limit cut is bootstrapped). Computed with the library's
+    NStepWriter, the code the expert was trained with."""
+    from .dqn import NStepWriter, ReplayBuffer
+
+    T = len(rewards)
+    buffer = ReplayBuffer(max(T, 1), np.random.default_rng(0))
+    writer = NStepWriter(buffer, n, gamma)
+    obs = np.zeros(8, np.float32)
+    for t, r in enumerate(rewards):
+        last = t == T - 1
+        writer.step(obs, 0, r, obs, terminated=last and terminated, truncated=last and not terminated)
+    return buffer.ret[:T].astype(float), buffer.discount[:T].astype(float), buffer.done[:T].astype(float)
+
+
+def check_n_step_returns(student: Callable) -> Verdict:
+    """Exercise 3b: n-step returns of one episode, ending in a termination or a cut."""
+    raw = [([1.0, 2.0, 3.0, 4.0, 5.0], 2, 0.5, True), ([1.0, 2.0, 3.0, 4.0, 5.0], 2, 0.5, False),
+           ([0.0, 0.0, 100.0], 5, 0.9, True), ([-1.0, 0.5, 2.0, -3.0], 1, 0.99, False),
+           ([2.0, -1.0, 0.0, 4.0, 1.0, 3.0, -2.0], 3, 0.8, True)]
+
+    def same(e, a):
+        try:
+            return len(a) == 3 and all(_close(x, y, 1e-5) for x, y in zip(e, a))
+        except TypeError:
+            return False
+
+    return run_check("n-step returns", student,
+                     [((r, n, g, d), reference_n_step_returns(r, n, g, d)) for r, n, g, d in raw],
+                     compare=same)
+
+
 # ------------------------------------------------------------ chapter 2
 
 def check_aggregate(student: Callable) -> Verdict:
@@ -207,6 +263,36 @@ def check_cloning_loss(student: Callable) -> Verdict:
     return run_check("cloning loss", student, cases, compare=as_float)
 
 
+def reference_weighted_cloning_loss(logits, expert_actions, weights):
+    """sum_i w_i * (-log softmax(logits_i)[a_i]) / sum_i w_i."""
+    import torch
+
+    nll = -torch.log_softmax(logits, dim=1)[torch.arange(len(expert_actions)), expert_actions]
+    return (weights * nll).sum() / weights.sum()
+
+
+def check_weighted_cloning_loss(student: Callable) -> Verdict:
+    """Exercise 4b: the cloning loss with one weight per state, normalised by the weights."""
+    import torch
+
+    g = torch.Generator().manual_seed(1)
+    cases = []
+    for n in (1, 6, 50):
+        logits = torch.randn(n, 4, generator=g) * 3
+        actions = torch.randint(0, 4, (n,), generator=g)
+        weights = torch.rand(n, generator=g) * 2 + 0.05
+        cases.append(((logits, actions, weights),
+                      float(reference_weighted_cloning_loss(logits, actions, weights))))
+    # equal weights give the plain loss, whatever their size
+    logits, actions = cases[-1][0][:2]
+    for w in (1.0, 7.0):
+        weights = torch.full((len(actions),), w)
+        cases.append(((logits, actions, weights),
+                      float(reference_weighted_cloning_loss(logits, actions, weights))))
+    as_float = lambda e, a: _close(e, float(a) if hasattr(a, "__float__") else a, 1e-5)
+    return run_check("weighted cloning loss", student, cases, compare=as_float)
+
+
 # ------------------------------------------------------------ chapter 5: DAgger
 
 def check_disagreement_over_time(student: Callable) -> Verdict:
@@ -218,3 +304,75 @@ def check_disagreement_over_time(student: Callable) -> Verdict:
     cases = [((expert, learner), disagreement_over_time(expert, learner)),
              ((expert[:1], learner[:1]), disagreement_over_time(expert[:1], learner[:1]))]
     return run_check("disagreement over time", student, cases)
+
+
+def reference_masked_disagreement(expert_actions, student_actions, min_running):
+    """Per step: the share of running episodes whose two actions differ, NaN where fewer
+    than ``min_running`` episodes are still running."""
+    horizon = max(len(a) for a in student_actions)
+    differ, running = np.zeros(horizon), np.zeros(horizon)
+    for e, s in zip(expert_actions, student_actions):
+        differ[:len(s)] += np.asarray(e) != np.asarray(s)
+        running[:len(s)] += 1
+    return np.where(running >= min_running, differ / np.maximum(running, 1), np.nan)
+
+
+def check_masked_disagreement(student: Callable) -> Verdict:
+    """Exercise 5a: disagreement per step among running episodes, masked where few run."""
+    expert = [np.array([0, 1, 2, 2]), np.array([3, 3]), np.array([2, 2, 2, 0, 1, 1]),
+              np.array([1, 1, 1])]
+    learner = [np.array([0, 2, 2, 1]), np.array([3, 0]), np.array([1, 2, 2, 0, 1, 3]),
+               np.array([1, 0, 1])]
+    cases = [((expert, learner, k), reference_masked_disagreement(expert, learner, k))
+             for k in (1, 2, 3, 4)]
+    cases.append(((expert[:1], learner[:1], 1), reference_masked_disagreement(expert[:1], learner[:1], 1)))
+
+    def same(e, a):
+        try:
+            e, a = np.asarray(e, dtype=float), np.asarray(a, dtype=float)
+        except (TypeError, ValueError):
+            return False
+        return e.shape == a.shape and bool(np.allclose(e, a, atol=1e-9, equal_nan=True))
+
+    return run_check("masked disagreement", student, cases, compare=same)
+
+
+def reference_dagger_round(student, expert, data, seeds, share, rng):
+    """One DAgger round: fly the student (random actions on ``share`` of the steps), label
+    every visited state with the expert, return the old data plus the new."""
+    from .imitation import label, visited_states, with_random_actions
+    from .rollout import run_episodes
+
+    episodes = run_episodes(with_random_actions(student, share, rng), seeds)
+    return data + label(expert, visited_states(episodes), [e.ret for e in episodes])
+
+
+def check_dagger_round(student_fn: Callable) -> Verdict:
+    """Exercise 5b: one round of DAgger's collect, label, aggregate, on LunarLander, with
+    a crude rule as the student and Gymnasium's controller as the expert."""
+    from .envs import training_seeds
+    from .imitation import label
+    from .rollout import heuristic_policy
+
+    def student(obs):   # fires the main engine when falling fast, else a side engine by tilt
+        obs = np.asarray(obs)
+        action = np.where(obs[:, 3] < -0.3, 2, np.where(obs[:, 4] > 0, 3, 1))
+        return np.eye(4, dtype=np.float32)[action]
+
+    expert = heuristic_policy
+    start = label(expert, np.zeros((3, 8), np.float32), [0.0])
+    seeds = training_seeds(2, 99_000)
+
+    def same(expected, actual):
+        try:
+            return (len(actual) == len(expected)
+                    and _close(expected.observations, actual.observations, 1e-6)
+                    and np.array_equal(expected.actions, actual.actions))
+        except (TypeError, AttributeError):
+            return False
+
+    cases = []
+    for share in (0.0, 0.5):
+        args = lambda: (student, expert, start, seeds, share, np.random.default_rng(3))
+        cases.append((args(), reference_dagger_round(*args())))
+    return run_check("DAgger round", student_fn, cases, compare=same)

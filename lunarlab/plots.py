@@ -276,7 +276,7 @@ def match_by_gap(edges: Sequence[float], shares: Mapping[str, Sequence[float]]) 
     fig, ax = plt.subplots(figsize=(7, 3.8))
     _grouped_bars(ax, {name: np.asarray(v) * 100 for name, v in shares.items()},
                   [f"{lo:.2f} to {hi:.2f}" for lo, hi in zip(edges[:-1], edges[1:])])
-    ax.axhline(25, color="black", ls=":", lw=1, label="chance (4 actions)")
+    ax.axhline(50, color="black", ls=":", lw=1, label="a coin flip between two near-tied actions")
     ax.set_xlabel("expert's best score minus its second best (quarters of the held-out states)")
     ax.set_ylabel("matches the expert (%)")
     ax.set_ylim(0, 100)
@@ -301,6 +301,27 @@ def per_round(values: Mapping[str, Sequence[float]], ylabel: str, title: str,
     return fig
 
 
+def dagger_rounds(accuracy: Sequence[float], disagreement: Sequence[float]) -> plt.Figure:
+    """DAgger's students, one point per student (0 = behavioral cloning). Left: action
+    matching on held-out expert states (higher is better). Right: disagreement with the
+    expert on the student's own rollout states (lower is better; the last student is
+    never flown for labels, so it has no point there)."""
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 3.6))
+    acc = np.asarray(accuracy, dtype=float) * 100
+    dis = np.asarray(disagreement, dtype=float) * 100
+    ax.plot(np.arange(len(acc)), acc, marker="o", lw=2, color=color("DAgger"))
+    ax.set_title("Matches the expert on its states (higher is better)", fontsize=10)
+    bx.plot(np.arange(len(dis)), dis, marker="o", lw=2, color=color("DAgger"))
+    bx.set_title("Disagrees on its own states (lower is better)", fontsize=10)
+    for a, values in ((ax, acc), (bx, dis)):
+        a.set_xticks(np.arange(len(acc)))
+        a.set_xlim(-0.3, len(acc) - 0.7)
+        a.set_xlabel("student of round (0 = behavioral cloning)")
+        a.set_ylabel("share of states (%)")
+    fig.tight_layout()
+    return fig
+
+
 def over_episode_time(curves: Mapping[str, Mapping[str, np.ndarray]]) -> plt.Figure:
     """Left: disagreement with the expert against time in the episode (episodes still
     flying). Right: share of episodes landed (solid) and crashed (dotted) by each step."""
@@ -314,6 +335,7 @@ def over_episode_time(curves: Mapping[str, Mapping[str, np.ndarray]]) -> plt.Fig
     ax.set_xlabel("step within the episode")
     ax.set_ylabel("actions unlike the expert's (%)")
     ax.set_title("Disagreement, among episodes still flying")
+    ax.set_ylim(-3, 103)
     bx.set_xlabel("step within the episode")
     bx.set_ylabel("episodes so far (%)")
     bx.set_title("Landings (and crashes) by each step")

@@ -99,3 +99,132 @@ def test_noise_matched_check():
     for name, fn in wrong.items():
         with pytest.raises(ExerciseFailed, match="expected"):
             exercises.check_noise_matched(fn)
+
+
+def test_weighted_cloning_loss_check():
+    import torch
+
+    ref = exercises.reference_weighted_cloning_loss
+    assert exercises.check_weighted_cloning_loss(ref)
+    assert not exercises.check_weighted_cloning_loss(stub)
+
+    def nll(z, a):
+        return -torch.log_softmax(z, 1)[torch.arange(len(a)), a]
+
+    wrong = {
+        "weights ignored": lambda z, a, w: nll(z, a).mean(),
+        "mean of weighted terms": lambda z, a, w: (w * nll(z, a)).mean(),
+        "summed, not normalised": lambda z, a, w: (w * nll(z, a)).sum(),
+        "weights on the logits": lambda z, a, w: nll(z * w[:, None], a).mean(),
+        "probabilities, not log": lambda z, a, w: -(w * torch.softmax(z, 1)[torch.arange(len(a)), a]).sum() / w.sum(),
+    }
+    for name, fn in wrong.items():
+        with pytest.raises(ExerciseFailed, match="expected"):
+            exercises.check_weighted_cloning_loss(fn)
+
+
+def test_masked_disagreement_check():
+    ref = exercises.reference_masked_disagreement
+    assert exercises.check_masked_disagreement(ref)
+    assert not exercises.check_masked_disagreement(stub)
+    from lunarlab.imitation import disagreement_over_time
+
+    def over_all_episodes(e, s, k):
+        horizon = max(len(a) for a in s)
+        differ = np.zeros(horizon)
+        for x, y in zip(e, s):
+            differ[:len(y)] += np.asarray(x) != np.asarray(y)
+        return differ / len(s)
+
+    wrong = {
+        "no mask": lambda e, s, k: disagreement_over_time(e, s),
+        "mask off by one": lambda e, s, k: np.where(
+            ref(e, s, 1) * 0 + np.array([sum(len(y) > t for y in s) for t in range(max(map(len, s)))]) > k,
+            ref(e, s, 1), np.nan),
+        "divides by all episodes": lambda e, s, k: np.where(np.isnan(ref(e, s, k)), np.nan,
+                                                            over_all_episodes(e, s, k)),
+        "zeros instead of NaN": lambda e, s, k: np.nan_to_num(ref(e, s, k)),
+    }
+    for name, fn in wrong.items():
+        with pytest.raises(ExerciseFailed, match="expected"):
+            exercises.check_masked_disagreement(fn)
+
+
+def test_dagger_round_check():
+    from lunarlab.imitation import label, visited_states, with_random_actions
+    from lunarlab.rollout import run_episodes
+
+    assert exercises.check_dagger_round(exercises.reference_dagger_round)
+    assert not exercises.check_dagger_round(stub)
+
+    def student_labels(student, expert, data, seeds, share, rng):
+        eps = run_episodes(with_random_actions(student, share, rng), seeds)
+        return data + label(student, visited_states(eps), [e.ret for e in eps])
+
+    def forgets(student, expert, data, seeds, share, rng):
+        eps = run_episodes(with_random_actions(student, share, rng), seeds)
+        return label(expert, visited_states(eps), [e.ret for e in eps])
+
+    def expert_flies(student, expert, data, seeds, share, rng):
+        eps = run_episodes(with_random_actions(expert, share, rng), seeds)
+        return data + label(expert, visited_states(eps), [e.ret for e in eps])
+
+    def no_noise(student, expert, data, seeds, share, rng):
+        eps = run_episodes(student, seeds)
+        return data + label(expert, visited_states(eps), [e.ret for e in eps])
+
+    for fn in (student_labels, forgets, expert_flies, no_noise):
+        with pytest.raises(ExerciseFailed, match="expected"):
+            exercises.check_dagger_round(fn)
+
+
+def test_huber_check():
+    import torch
+    import torch.nn.functional as F
+
+    assert exercises.check_huber(exercises.reference_huber)
+    assert exercises.check_huber(lambda p, t, d=1.0: F.huber_loss(p, t, delta=d))
+    assert not exercises.check_huber(stub)
+    wrong = {
+        "squared error": lambda p, t, d=1.0: ((p - t) ** 2).mean(),
+        "half squared error": lambda p, t, d=1.0: (0.5 * (p - t) ** 2).mean(),
+        "absolute error": lambda p, t, d=1.0: (p - t).abs().mean(),
+        "smooth L1 (divided by delta)": lambda p, t, d=1.0: F.smooth_l1_loss(p, t, beta=d),
+        "delta ignored": lambda p, t, d=1.0: F.huber_loss(p, t, delta=1.0),
+        "summed": lambda p, t, d=1.0: F.huber_loss(p, t, delta=d, reduction="sum"),
+    }
+    for name, fn in wrong.items():
+        with pytest.raises(ExerciseFailed, match="expected"):
+            exercises.check_huber(fn)
+
+
+def test_n_step_returns_check_and_hand_values():
+    ref = exercises.reference_n_step_returns
+    # hand-computed: rewards 1..5, n = 2, gamma = 0.5, ends in a landing
+    R, disc, done = ref([1.0, 2.0, 3.0, 4.0, 5.0], 2, 0.5, True)
+    np.testing.assert_allclose(R, [2.0, 3.5, 5.0, 6.5, 5.0])
+    np.testing.assert_allclose(disc, [0.25, 0.25, 0.25, 0.25, 0.5])
+    np.testing.assert_allclose(done, [0, 0, 0, 1, 1])
+    assert exercises.check_n_step_returns(ref)
+    assert not exercises.check_n_step_returns(stub)
+
+    def make(bootstrap_cut_as_terminal=False, full_discount=False, done_all=False):
+        def f(rewards, n, gamma, terminated):
+            T = len(rewards)
+            R, D, done = np.zeros(T), np.zeros(T), np.zeros(T)
+            for t in range(T):
+                m = min(n, T - t)
+                R[t] = sum(gamma ** k * rewards[t + k] for k in range(m))
+                D[t] = gamma ** (n if full_discount else m)
+                ends = t + m == T
+                done[t] = float(ends and (terminated or bootstrap_cut_as_terminal))
+                if done_all and terminated:
+                    done[t] = 1.0
+            return R, D, done
+        return f
+
+    assert exercises.check_n_step_returns(make())
+    for fn in (make(bootstrap_cut_as_terminal=True), make(full_discount=True), make(done_all=True),
+               lambda r, n, g, d: (np.asarray(r, float), np.full(len(r), g), np.zeros(len(r)))):
+        with pytest.raises(ExerciseFailed, match="expected"):
+            exercises.check_n_step_returns(fn)

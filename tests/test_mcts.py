@@ -4,10 +4,10 @@ import torch
 
 from lunarlab.envs import make_env
 from lunarlab.mcts import (MCTSConfig, MinMax, Node, backup, fast_scores, plan_episodes, plan_step,
-                           puct_scores, select, softened_priors)
+                           puct_scores, select, softened_priors, visit_targets)
 from lunarlab.nets import PolicyNet
-from lunarlab.simulator import Simulator, snapshot
 from lunarlab.rollout import scores_of
+from lunarlab.simulator import Simulator, snapshot
 
 
 def small_net(seed=0):
@@ -93,3 +93,26 @@ def test_subtree_reuse_keeps_the_visits_under_the_action_taken(reuse):
     else:
         assert (totals == 8).all()
     assert len(out.episodes[0]) == 6 and out.episodes[0].truncated
+
+
+def test_visit_targets_sharpen_with_a_low_temperature():
+    visits = np.array([[6.0, 2.0, 0.0, 2.0]])
+    assert np.allclose(visit_targets(visits, 1.0), [[0.6, 0.2, 0.0, 0.2]])
+    cold = visit_targets(visits, 0.5)
+    assert np.isclose(cold.sum(), 1) and cold[0, 0] > 0.6
+
+
+def test_self_play_records_every_generation_and_keeps_the_best():
+    from lunarlab.mcts import SelfPlayConfig, mcts_self_play
+
+    config = SelfPlayConfig(generations=2, episodes=1, updates=5, batch_size=8, dev_episodes=2,
+                            mcts=MCTSConfig(simulations=2, rollout_steps=2))
+    out = mcts_self_play(small_net(3), config, progress=False)
+    h = out["history"]
+    assert len(h["dev_mean"]) == 3 and len(h["loss"]) == 2 and len(h["planned_mean"]) == 2
+    assert h["states"][1] > h["states"][0] > 0
+    assert h["best_generation"] == int(np.argmax(h["dev_mean"]))
+    net = PolicyNet((16, 16))
+    net.load_state_dict(out["state_dict"])
+    with pytest.raises(ValueError, match="generations"):
+        SelfPlayConfig(generations=7)

@@ -26,7 +26,8 @@ the entry (``selfplay``: ``lunarlab.selfplay``; ``mcts-dagger`` and
                 "fingerprint": "...",           # changes whenever the agent changes
                 "cost": {"env_steps": ..., "expert_labels": ..., "simulated_steps": ..., "minutes": ...},
                 "evaluate": fn,                 # optional: fn(seeds, perturbation) -> EvalResult
-                "max_seeds": 20}                # optional: at most this many seeds per condition
+                "max_seeds": 20,                # optional: at most this many seeds per condition
+                "history": {...}}               # optional: the training history
 
 ``evaluate`` is for agents that the plain rollout cannot fly (a planner needs
 the environment's state, not only the observation); ``max_seeds`` marks an
@@ -97,6 +98,7 @@ class LoadedAgent:
     cost: TrainingCost
     evaluator: Callable[[Sequence[int], Perturbation], EvalResult] | None = None
     max_seeds: int | None = None
+    history: Mapping | None = dataclasses.field(default=None, repr=False)   # its training history
 
     @property
     def name(self) -> str:
@@ -145,7 +147,7 @@ def _load_expert(progress: bool) -> LoadedAgent:
 
     net, history = load_expert(progress=progress)
     cost = TrainingCost(env_steps=int(history["env_steps"]), minutes=history["wall_seconds"] / 60)
-    return LoadedAgent(AGENTS["expert"], net, fingerprint(net), cost)
+    return LoadedAgent(AGENTS["expert"], net, fingerprint(net), cost, history=history)
 
 
 # Chapter 4's clone and chapter 5's DAgger student, with the configs those chapters use.
@@ -186,7 +188,7 @@ def _load_student(name: str) -> Callable[[bool], LoadedAgent]:
         labels = int(states[-1] if isinstance(states, (list, tuple)) else states)
         cost = TrainingCost(env_steps=labels, expert_labels=labels,
                             minutes=_training_minutes(method, expert, config, history), upstream=("expert",))
-        return LoadedAgent(AGENTS[name], student, fingerprint(student), cost)
+        return LoadedAgent(AGENTS[name], student, fingerprint(student), cost, history=history)
     return load
 
 
@@ -230,7 +232,8 @@ def load(name: str, progress: bool = True) -> LoadedAgent:
     provided = importlib.import_module(s.provider).course_agent(name, progress=progress)
     return LoadedAgent(s, provided.get("policy"), str(provided["fingerprint"]),
                        TrainingCost.from_mapping(provided.get("cost", {})),
-                       evaluator=provided.get("evaluate"), max_seeds=provided.get("max_seeds"))
+                       evaluator=provided.get("evaluate"), max_seeds=provided.get("max_seeds"),
+                       history=provided.get("history"))
 
 
 # ------------------------------------------------------------ cached evaluations

@@ -363,3 +363,244 @@ def sample_efficiency(n_episodes: Sequence[int], returns: Mapping[str, np.ndarra
     ax.legend(fontsize=9)
     fig.tight_layout()
     return fig
+
+
+# ------------------------------------------------------------ chapter 8: every agent side by side
+
+def agent_bars(results: Sequence, report: Mapping[str, tuple[float, float]] | None = None) -> plt.Figure:
+    """Mean return per agent with its 95% CI (``results``: EvalResults), and the report's
+    mean ± std (``report[label] = (mean, std)``, 20 episodes) as hollow diamonds beside them."""
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    for i, r in enumerate(results):
+        lo, hi = r.ci()
+        ax.bar(i, r.mean, 0.6, color=color(r.name), alpha=0.85)
+        ax.errorbar(i, r.mean, yerr=[[r.mean - lo], [hi - r.mean]], color="black", capsize=5, lw=1.5,
+                    label=f"ours: mean and 95% CI, {r.n} held-out seeds" if i == 0 else None)
+    marked = [(i, report[r.name]) for i, r in enumerate(results) if report and r.name in report]
+    for k, (i, (m, s)) in enumerate(marked):
+        ax.errorbar(i + 0.38, m, yerr=s, fmt="D", mfc="white", mec="black", color="black", capsize=3,
+                    label="the report: mean ± std (spread), 20 episodes" if k == 0 else None)
+    ax.axhline(200, color="black", ls="--", lw=1, label="solved (200)")
+    ax.set_xticks(np.arange(len(results)), [r.name for r in results], rotation=15)
+    ax.set_ylabel("return")
+    ax.set_title("Every agent on the held-out seeds")
+    ax.legend(fontsize=9, loc="lower right")
+    fig.tight_layout()
+    return fig
+
+
+def return_strips(results: Sequence) -> plt.Figure:
+    """Every episode's return per agent (violin of the spread, one dot per episode, dots
+    marked by outcome)."""
+    import pandas as pd
+
+    rows = [{"agent": r.name, "return": ret, "outcome": o}
+            for r in results for ret, o in zip(r.returns, r.outcomes)]
+    df = pd.DataFrame(rows)
+    names = [r.name for r in results]
+    fig, ax = plt.subplots(figsize=(8.5, 4.2))
+    sns.violinplot(df, x="agent", y="return", hue="agent", order=names, hue_order=names,
+                   palette={n: color(n) for n in names}, inner=None, cut=0, density_norm="width",
+                   linewidth=0.8, alpha=0.35, legend=False, ax=ax)
+    markers = {"landed": "o", "crashed": "X", "hovered": "s"}
+    rng = np.random.default_rng(0)
+    for i, r in enumerate(results):
+        outcomes = np.asarray(r.outcomes)
+        for outcome, m in markers.items():
+            sel = outcomes == outcome
+            ax.scatter(i + rng.uniform(-0.18, 0.18, sel.sum()), np.asarray(r.returns)[sel], marker=m, s=14,
+                       color=color(r.name), edgecolor="black", linewidth=0.3,
+                       label=outcome if i == 0 or outcome != "landed" else None)
+    handles, labels = ax.get_legend_handles_labels()
+    seen = {}
+    for h, lab in zip(handles, labels):
+        seen.setdefault(lab, h)
+    ax.legend(seen.values(), seen.keys(), fontsize=9, loc="lower left", title="outcome")
+    ax.axhline(200, color="black", ls="--", lw=1)
+    ax.set_xlabel("")
+    ax.tick_params(axis="x", rotation=15)
+    ax.set_title("Returns, one dot per held-out seed")
+    fig.tight_layout()
+    return fig
+
+
+def paired_heatmap(names: Sequence[str], mean: np.ndarray, excludes_zero: np.ndarray) -> plt.Figure:
+    """Mean per-seed difference of returns, row agent minus column agent; cells whose 95% CI
+    excludes 0 carry an asterisk, the others are shown pale."""
+    import warnings
+
+    mean, sig = np.asarray(mean, dtype=float), np.asarray(excludes_zero, dtype=bool)
+    k = len(names)
+    fig, ax = plt.subplots(figsize=(1.2 * k + 2.5, 0.9 * k + 1.5))
+    limit = max(np.nanmax(np.abs(mean)), 1.0)
+    annot = np.array([["" if i == j else f"{mean[i, j]:+.0f}{'*' if sig[i, j] else ''}" for j in range(k)]
+                      for i in range(k)])
+    shown = np.where(np.eye(k, dtype=bool), np.nan, mean)
+    with warnings.catch_warnings():   # seaborn 0.13 calls a colormap method matplotlib deprecates
+        warnings.simplefilter("ignore", PendingDeprecationWarning)
+        sns.heatmap(shown, annot=annot, fmt="", cmap="RdBu", vmin=-limit, vmax=limit, center=0,
+                    xticklabels=names, yticklabels=names, cbar_kws={"label": "mean difference (row - column)"},
+                    ax=ax, linewidths=0.5, linecolor="white")
+    for i in range(k):
+        for j in range(k):
+            if i != j and not sig[i, j]:
+                ax.add_patch(plt.Rectangle((j, i), 1, 1, fill=True, color="white", alpha=0.55, lw=0))
+    ax.set_xlabel("")
+    ax.set_ylabel("")
+    ax.grid(False)
+    ax.set_title("Paired differences on the same seeds (* : 95% CI excludes 0)")
+    ax.tick_params(axis="x", rotation=20)
+    ax.tick_params(axis="y", rotation=0)
+    fig.tight_layout()
+    return fig
+
+
+def robustness_sweeps(sweeps: Mapping[str, Mapping[str, Sequence]], report_marks: Mapping[str, str] | None = None
+                      ) -> plt.Figure:
+    """Mean return (with its 95% CI) and failure rate against each perturbation parameter.
+
+    ``sweeps[parameter][agent]`` is the list of ``(level, EvalResult)`` of one sweep; the top row
+    shows the mean return, the bottom row the share of episodes that crashed or hovered.
+    ``report_marks[agent]`` adds a note to the agent's legend label (e.g. fewer seeds)."""
+    params = list(sweeps)
+    fig, axes = plt.subplots(2, len(params), figsize=(4.2 * len(params), 7), sharey="row", squeeze=False)
+    for j, param in enumerate(params):
+        top, bottom = axes[0, j], axes[1, j]
+        for agent, points in sweeps[param].items():
+            levels = np.array([lv for lv, _ in points], dtype=float)
+            means = np.array([r.mean for _, r in points])
+            cis = np.array([r.ci() for _, r in points])
+            fails = np.array([100 * r.failures / r.n for _, r in points])
+            label = agent + (f" ({report_marks[agent]})" if report_marks and agent in report_marks else "")
+            c = color(agent)
+            top.plot(levels, means, marker="o", lw=2, color=c, label=label)
+            top.fill_between(levels, cis[:, 0], cis[:, 1], color=c, alpha=0.15)
+            bottom.plot(levels, fails, marker="o", lw=2, color=c, label=label)
+        top.axhline(200, color="black", ls="--", lw=1)
+        top.set_title(param)
+        bottom.set_xlabel(param)
+        bottom.set_ylim(bottom=-2)
+    axes[0, 0].set_ylabel("mean return (band: 95% CI)")
+    axes[1, 0].set_ylabel("failures: crashed or hovered (%)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), fontsize=9,
+               bbox_to_anchor=(0.5, -0.01), frameon=False)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    return fig
+
+
+def experience_panels(points: Mapping[str, Mapping[str, float]], returns: Mapping[str, float],
+                      curves: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None = None,
+                      kinds: Sequence[str] = ("environment steps", "expert labels", "simulated steps")
+                      ) -> plt.Figure:
+    """Sample efficiency in one figure: the held-out mean return of each agent against each
+    kind of experience it consumed (``points[agent][kind]``; agents that used none of a kind
+    are left out of its panel), log scale; ``curves[agent] = (xs, ys)`` adds a learning curve
+    to the first panel."""
+    fig, axes = plt.subplots(1, len(kinds), figsize=(4.3 * len(kinds), 4.2), sharey=True)
+    for ax, kind in zip(np.atleast_1d(axes), kinds):
+        used = {a: p[kind] for a, p in points.items() if p.get(kind, 0) > 0}
+        for agent, x in used.items():
+            ax.scatter([x], [returns[agent]], s=90, color=color(agent), edgecolor="black", zorder=3, label=agent)
+            ax.annotate(agent, (x, returns[agent]), xytext=(6, -12), textcoords="offset points", fontsize=9)
+        if kind == kinds[0] and curves:
+            for agent, (xs, ys) in curves.items():
+                ax.plot(xs, ys, color=color(agent), lw=1.2, alpha=0.7, label=f"{agent}: validation during training")
+        if not used:
+            ax.text(0.5, 0.5, "no agent of this checkout\nused this kind", ha="center", va="center",
+                    transform=ax.transAxes, color="gray")
+        else:
+            ax.set_xscale("log")
+        ax.axhline(200, color="black", ls="--", lw=1)
+        ax.set_xlabel(kind + " (log scale)")
+        ax.set_title(kind)
+    np.atleast_1d(axes)[0].set_ylabel("mean return")
+    np.atleast_1d(axes)[0].legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    return fig
+
+
+def ci_width_curve(n_episodes: Sequence[int], widths: Mapping[str, Sequence[float]],
+                   marks: Mapping[str, float] | None = None) -> plt.Figure:
+    """Width of a 95% CI against the number of evaluation episodes, one line per quantity
+    (``widths[label][k]`` at ``n_episodes[k]``); ``marks[label] = y`` draws a horizontal
+    reference (a difference the CI must be narrower than to tell two agents apart)."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    pair_markers = iter("s^vDP" * 4)
+    for label, w in widths.items():
+        paired = not label.startswith("mean")
+        agent = label.split(": ", 1)[-1].split(" - ")[0]
+        ax.plot(n_episodes, w, "--" if paired else "-", marker=next(pair_markers) if paired else "o", lw=2,
+                color=color(agent), label=label)
+    for label, y in (marks or {}).items():
+        ax.axhline(y, color="gray", ls=":", lw=1.2)
+        ax.annotate(label, (n_episodes[-1], y), xytext=(-4, 3), textcoords="offset points", ha="right",
+                    fontsize=8, color="gray")
+    ax.axvline(20, color="black", ls=":", lw=1)
+    ax.annotate("the report's 20 episodes", (20, ax.get_ylim()[1]), xytext=(4, -12), textcoords="offset points",
+                fontsize=8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xticks(n_episodes, [str(n) for n in n_episodes])
+    ax.set_xlabel("evaluation episodes")
+    ax.set_ylabel("width of the 95% CI (return)")
+    ax.set_title("How many flights a verdict needs")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+PIPELINE = (
+    # (label, chapter, training signal, (x, y))
+    ("heuristic", "chapter 1", "hand-built rules", (0.0, 1.6)),
+    ("expert", "chapter 3", "reward", (0.0, 0.0)),
+    ("BC", "chapter 4", "demonstrations", (3.0, 0.0)),
+    ("DAgger", "chapter 5", "labels on its own states", (6.0, 0.0)),
+    ("self-play", "chapter 6", "its own past versions", (9.0, 1.1)),
+    ("MCTS", "chapter 7", "search, DAgger prior", (9.0, -1.1)),
+    ("MCTS net", "chapter 7", "its own searches", (12.0, -1.1)),
+)
+PIPELINE_EDGES = (("expert", "BC", "flies demos"), ("BC", "DAgger", "first fit"),
+                  ("expert", "DAgger", "labels its states"), ("DAgger", "self-play", "starts from"),
+                  ("DAgger", "MCTS", "prior"), ("MCTS", "MCTS net", "distilled"))
+
+
+def pipeline(missing: Sequence[str] = ()) -> plt.Figure:
+    """The course's pipeline: which agent learns from which, and from what signal; chapter 8
+    scores all of them with one protocol. Agents in ``missing`` (not built in this checkout)
+    are drawn dashed."""
+    from matplotlib.patches import FancyBboxPatch
+
+    pos = {label: xy for label, _, _, xy in PIPELINE}
+    w, h = 2.1, 1.1
+    fig, ax = plt.subplots(figsize=(12, 4.6))
+    for a, b, text in PIPELINE_EDGES:
+        (x0, y0), (x1, y1) = pos[a], pos[b]
+        ls = "--" if b in missing else "-"
+        if abs(x1 - x0) > 3:       # the expert labels DAgger's states: an arc over BC
+            start, end, style = (x0 + 0.3, y0 + h / 2), (x1 - 0.3, y1 + h / 2), "arc3,rad=-0.25"
+            mid = ((x0 + x1) / 2, y0 + h / 2 + 0.72)
+        else:
+            start, end, style = (x0 + w / 2, y0), (x1 - w / 2, y1), "arc3,rad=0"
+            mid = ((x0 + x1) / 2, (y0 + y1) / 2 + 0.08)
+        ax.annotate("", xy=end, xytext=start, arrowprops=dict(arrowstyle="-|>", color="#555555", lw=1.4,
+                                                              connectionstyle=style, ls=ls, shrinkA=1, shrinkB=1))
+        ax.text(*mid, text, ha="center", va="bottom", fontsize=8.5, color="#444444")
+    for label, chapter, signal, (x, y) in PIPELINE:
+        c = color(label)
+        dashed = label in missing
+        ax.add_patch(FancyBboxPatch((x - w / 2, y - h / 2), w, h, boxstyle="round,pad=0.05",
+                                    facecolor="white" if dashed else c, edgecolor=c if dashed else "none",
+                                    lw=2 if dashed else 0, ls="--" if dashed else "-"))
+        ink = c if dashed else "white"
+        ax.text(x, y + 0.27, label, ha="center", va="center", fontsize=11, weight="bold", color=ink)
+        ax.text(x, y - 0.02, chapter + (", not built yet" if dashed else ""), ha="center", va="center",
+                fontsize=8.5, color=ink)
+        ax.text(x, y - 0.29, signal, ha="center", va="center", fontsize=8.5, color=ink, style="italic")
+    ax.set_xlim(-1.3, 13.3)
+    ax.set_ylim(-1.9, 2.4)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    ax.set_title("Who learns from whom, and from what (chapter 8 scores all of them the same way)")
+    fig.tight_layout()
+    return fig

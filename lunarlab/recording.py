@@ -49,17 +49,28 @@ class Recording:
                 f"after {len(self.episode)} steps")
 
 
-def fly_and_render(agent: Agent, seed: int, perturbation: Perturbation | Mapping | None = None,
-                   max_steps: int = MAX_STEPS) -> tuple[Episode, list[np.ndarray]]:
-    """One greedy episode on ``seed`` with every frame rendered (the first frame is the reset)."""
+def fly_and_render(agent: Agent | None, seed: int, perturbation: Perturbation | Mapping | None = None,
+                   max_steps: int = MAX_STEPS, actions: Sequence[int] | None = None
+                   ) -> tuple[Episode, list[np.ndarray]]:
+    """One greedy episode on ``seed`` with every frame rendered (the first frame is the reset).
+
+    With ``actions`` (an episode's recorded actions) the episode is replayed instead of flown:
+    the world is deterministic given the seed and the actions, so the replay is that episode
+    exactly, even where a policy's floating-point ties would break differently when it is
+    asked about one observation instead of a batch."""
+    if agent is None and actions is None:
+        raise ValueError("fly_and_render needs an agent to fly or the actions to replay")
+    if actions is not None:
+        max_steps = len(actions)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     env = make_env(perturbation, render_mode="rgb_array")
     try:
         obs, _ = env.reset(seed=int(seed))
+        replay = actions
         observations, actions, rewards, frames = [obs], [], [], [env.render()]
         terminated = truncated = False
         for t in range(max_steps):
-            action = int(greedy_actions(agent, obs[None])[0])
+            action = int(replay[t]) if replay is not None else int(greedy_actions(agent, obs[None])[0])
             obs, reward, terminated, truncated, _ = env.step(action)
             observations.append(obs)
             actions.append(action)
@@ -101,13 +112,15 @@ def encode_gif(frames: Sequence[np.ndarray], every: int = 2, scale: float = 0.5)
     return iio.imwrite("<bytes>", small, extension=".gif", duration=duration, loop=0)
 
 
-def record(agent: Agent, seed: int, out: str | os.PathLike, perturbation: Perturbation | Mapping | None = None,
-           max_bytes: int = MAX_BYTES, scale: float = 0.5) -> Recording:
-    """Fly ``agent`` greedily on ``seed`` and save the episode as a GIF at ``out`` (below ``max_bytes``)."""
+def record(agent: Agent | None, seed: int, out: str | os.PathLike,
+           perturbation: Perturbation | Mapping | None = None, max_bytes: int = MAX_BYTES, scale: float = 0.5,
+           actions: Sequence[int] | None = None) -> Recording:
+    """Fly ``agent`` greedily on ``seed`` (or replay ``actions``, see :func:`fly_and_render`) and
+    save the episode as a GIF at ``out``, below ``max_bytes``."""
     out = Path(out)
     if out.suffix.lower() != ".gif":
         raise ValueError(f"the recording is an animated GIF: give a path ending in .gif, not {out.name!r}")
-    episode, frames = fly_and_render(agent, seed, perturbation)
+    episode, frames = fly_and_render(agent, seed, perturbation, actions=actions)
     every = 2
     while True:
         data = encode_gif(frames, every=every, scale=scale)

@@ -86,3 +86,55 @@ def paired_statistic_ci(a: Sequence[float], b: Sequence[float], statistic: Calla
     diffs = statistic(a[idx], axis=1) - statistic(b[idx], axis=1)
     lo, hi = np.quantile(diffs, [0.025, 0.975])
     return float(statistic(a) - statistic(b)), float(lo), float(hi)
+
+
+# ------------------------------------------------------------ verdicts on a report's claims
+
+VERDICTS = ("holds", "not told apart", "does not hold", "not checked")
+
+
+def beats(a, b, spread: bool = False) -> tuple[str, str]:
+    """Verdict on "``a`` beats ``b``" for two EvalResults on the same seeds: a higher mean
+    or, with ``spread=True``, a lower standard deviation. It holds only if the paired 95%
+    CI of the advantage lies above zero; "not told apart" if the CI straddles zero.
+    Returns ``(verdict, the measured figure in words)``."""
+    from .evaluate import compare
+
+    if spread:
+        d, lo, hi = paired_statistic_ci(b.returns, a.returns)      # std(b) - std(a)
+        what = "spread lower by"
+    else:
+        c = compare(a, b)
+        (d, (lo, hi)), what = (c.mean, c.ci), "mean higher by"
+    verdict = "holds" if lo > 0 else "not told apart" if hi >= 0 else "does not hold"
+    return verdict, f"{a.name} vs {b.name}: {what} {d:+.1f} (95% CI {lo:+.1f} to {hi:+.1f})"
+
+
+def beats_all(a, rivals, spread: bool = False) -> tuple[str, str]:
+    """``a`` beats every one of ``rivals``: the weakest of the pairwise verdicts decides."""
+    if not rivals:
+        raise ValueError("beats_all needs at least one rival")
+    checks = [beats(a, b, spread) for b in rivals]
+    return max(checks, key=lambda c: VERDICTS.index(c[0]))
+
+
+def matches(a, b) -> tuple[str, str]:
+    """Verdict on "``a`` matches ``b`` in mean": holds if the paired 95% CI includes zero."""
+    from .evaluate import compare
+
+    c = compare(a, b)
+    verdict = "does not hold" if c.excludes_zero else "holds"
+    return verdict, f"{a.name} - {b.name}: {c.mean:+.1f} (95% CI {c.ci[0]:+.1f} to {c.ci[1]:+.1f})"
+
+
+def close_to(measured: float, reported: float, tolerance: float, what: str) -> tuple[str, str]:
+    """Verdict on a reported number: holds if ours lies within ``tolerance`` of it."""
+    verdict = "holds" if abs(measured - reported) <= tolerance else "does not hold"
+    return verdict, f"{what}: {measured:.1f} here against {reported:.1f} (tolerance {tolerance:g})"
+
+
+def above(result, threshold: float, what: str = "mean") -> tuple[str, str]:
+    """Verdict on "the mean return of ``result`` is above ``threshold``": its 95% CI must be."""
+    lo, hi = result.ci()
+    verdict = "holds" if lo > threshold else "not told apart" if hi >= threshold else "does not hold"
+    return verdict, f"{result.name}: {what} {result.mean:.1f} (95% CI {lo:.1f} to {hi:.1f}) against {threshold:g}"

@@ -113,3 +113,76 @@ def test_seeds_for_respects_max_seeds():
     assert capped.seeds_for(SEEDS) == tuple(SEEDS[:2])
     free = agents.LoadedAgent(spec, heuristic_policy, "x", agents.TrainingCost())
     assert free.seeds_for(SEEDS) == tuple(SEEDS)
+
+
+# ------------------------------------------------------------ the terminal interface
+
+def test_cli_evaluate_table_and_record(tmp_cache, tmp_path, capsys, monkeypatch):
+    from lunarlab.__main__ import main
+
+    monkeypatch.setenv("LUNARLAB_PROGRESS", "0")
+    assert main(["evaluate", "heuristic", "--seeds", "dev", "--episodes", "5", "--wind", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "5 dev seeds" in out and "turbulence_power=1.0" in out and "heuristic:" in out
+    assert main(["table", "--agents", "heuristic", "--seeds", "dev", "--episodes", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "nominal world" in out and "training minutes" in out and "95% CI of the mean" in out
+    gif = tmp_path / "h.gif"
+    assert main(["record", "heuristic", "--seed", "7", "--out", str(gif)]) == 0
+    assert gif.exists() and "return" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["evaluate", "dqn"], "allowed are heuristic, expert"),
+    (["record", "pilot", "--seed", "1", "--out", "x.gif"], "allowed are heuristic"),
+    (["evaluate", "heuristic", "--seeds", "train"], "invalid choice"),
+    (["table", "--condition", "storm"], "invalid choice"),
+])
+def test_cli_rejects_bad_names_with_the_allowed_ones(argv, message, capsys):
+    from lunarlab.__main__ import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["evaluate", "heuristic", "--wind", "30"], "wind_power=30.0 is out of range"),
+    (["evaluate", "heuristic", "--gravity", "-13"], "gravity=-13.0 is out of range"),
+    (["evaluate", "heuristic", "--episodes", "0"], "--episodes must lie in 1..1000"),
+    (["evaluate", "heuristic", "--condition", "push 2", "--push", "1"], "not both"),
+    (["record", "heuristic", "--seed", "1", "--out", "x.mp4"], ".gif"),
+])
+def test_cli_reports_bad_values_with_exit_status_2(argv, message, capsys):
+    from lunarlab.__main__ import main
+
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_chapter_8_figures_draw(tmp_cache):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from lunarlab import plots
+    from lunarlab.evaluate import compare
+
+    h = agents.load("heuristic")
+    a, b = h.evaluate(SEEDS), h.evaluate(SEEDS, {"push": 2.0})
+    b = dataclasses_replace(b, name="BC")
+    for fig in (plots.agent_bars([a, b], report={"BC": (246.7, 69.3)}), plots.return_strips([a, b]),
+                plots.paired_heatmap(["heuristic", "BC"], np.array([[0, 1.0], [-1.0, 0]]),
+                                     np.array([[False, True], [True, False]])),
+                plots.robustness_sweeps({"push": {"heuristic": [(0.0, a), (2.0, b)]}}),
+                plots.experience_panels({"BC": {"environment steps": 10, "expert labels": 10}}, {"BC": 250.0}),
+                plots.ci_width_curve([5, 10], {"mean: heuristic": [30, 20], "difference: BC - heuristic": [9, 6]}),
+                plots.pipeline(missing=["self-play"])):
+        assert fig.axes
+        matplotlib.pyplot.close(fig)
+    assert compare(a, dataclasses_replace(a, name="x")).mean == 0
+
+
+def dataclasses_replace(result, **changes):
+    import dataclasses
+
+    return dataclasses.replace(result, **changes)

@@ -36,6 +36,15 @@ def test_record_writes_a_looping_gif_under_the_limit(tmp_path):
     assert "return" in rec.caption("heuristic") and rec.outcome in rec.caption("heuristic")
 
 
+def test_replaying_actions_reproduces_the_episode(flight):
+    episode, _ = flight
+    replayed, frames = recording.fly_and_render(None, SEED, actions=episode.actions)
+    assert np.array_equal(replayed.actions, episode.actions) and replayed.ret == episode.ret
+    assert replayed.outcome == episode.outcome and len(frames) == len(episode) + 1
+    with pytest.raises(ValueError, match="actions to replay"):
+        recording.fly_and_render(None, SEED)
+
+
 def test_kept_frames_end_on_the_last_frame():
     frames = [np.full((2, 2, 3), i, dtype=np.uint8) for i in range(7)]
     assert [int(f[0, 0, 0]) for f in recording.kept_frames(frames, 2)] == [0, 2, 4, 6]

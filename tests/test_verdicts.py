@@ -45,3 +45,37 @@ def test_paired_statistic_ci_of_a_spread_difference():
     assert lo < d < hi < 0
     with pytest.raises(ValueError, match="same length"):
         verdicts.paired_statistic_ci(a, b[:10])
+
+
+def _result(name, returns, outcomes=None):
+    from lunarlab.evaluate import EvalResult
+
+    returns = np.asarray(returns, dtype=float)
+    return EvalResult(name=name, seeds=tuple(range(len(returns))), returns=returns,
+                      outcomes=tuple(outcomes or ["landed"] * len(returns)), lengths=np.full(len(returns), 200))
+
+
+def test_verdicts_on_claims_need_a_ci_that_excludes_zero():
+    rng = np.random.default_rng(4)
+    base = rng.normal(250, 40, 100)
+    strong, weak, same = _result("strong", base + 20), _result("weak", base), _result("same", base + rng.normal(0, 1, 100))
+    assert verdicts.beats(strong, weak)[0] == "holds"
+    assert verdicts.beats(weak, strong)[0] == "does not hold"
+    assert verdicts.beats(same, weak)[0] == "not told apart"
+    assert verdicts.matches(same, weak)[0] == "holds" and verdicts.matches(strong, weak)[0] == "does not hold"
+    assert verdicts.beats_all(strong, [weak, same])[0] == "holds"
+    assert verdicts.beats_all(same, [weak, strong])[0] == "does not hold"   # the weakest link decides
+    steady = _result("steady", 250 + rng.normal(0, 5, 100))
+    assert verdicts.beats(steady, weak, spread=True)[0] == "holds"
+    assert verdicts.beats(weak, steady, spread=True)[0] == "does not hold"
+    assert "mean higher by +20.0" in verdicts.beats(strong, weak)[1]
+    with pytest.raises(ValueError, match="at least one rival"):
+        verdicts.beats_all(strong, [])
+
+
+def test_above_and_close_to():
+    r = _result("r", np.random.default_rng(5).normal(280, 20, 100))
+    assert verdicts.above(r, 200)[0] == "holds" and verdicts.above(r, 300)[0] == "does not hold"
+    assert verdicts.above(r, r.mean)[0] == "not told apart"
+    assert verdicts.close_to(93.0, 93.9, 2.0, "match")[0] == "holds"
+    assert verdicts.close_to(72.4, 93.9, 2.0, "match")[0] == "does not hold"

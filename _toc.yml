@@ -10,6 +10,9 @@ parts:
       - file: book/03-dqn-expert
       - file: book/04-behavioral-cloning
       - file: book/05-dagger
+  - caption: Side by side
+    chapters:
+      - file: book/08-comparison
   - caption: Appendix
     chapters:
       - file: book/appendix-bound

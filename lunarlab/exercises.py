@@ -376,3 +376,29 @@ def check_dagger_round(student_fn: Callable) -> Verdict:
         args = lambda: (student, expert, start, seeds, share, np.random.default_rng(3))
         cases.append((args(), reference_dagger_round(*args())))
     return run_check("DAgger round", student_fn, cases, compare=same)
+
+
+# ------------------------------------------------------------ chapter 6: self-play
+
+def check_pfsp_weights(student: Callable) -> Verdict:
+    """Exercise: opponent probabilities from win rates, most mass near a 50% win rate."""
+    from .selfplay import pfsp_weights
+
+    cases = [((np.array(p),), pfsp_weights(np.array(p))) for p in
+             ([0.5], [0.1, 0.5, 0.9], [0.0, 1.0, 0.3, 0.6], [0.2, 0.2, 0.8])]
+    return run_check("PFSP opponent weights", student, cases, atol=1e-6)
+
+
+def check_kl_to_previous(student: Callable) -> Verdict:
+    """Exercise: mean KL(previous || current) between two softmax policies, from logits."""
+    import torch
+
+    from .selfplay import kl_to_previous
+
+    g = torch.Generator().manual_seed(0)
+    cases = []
+    for n in (1, 6, 32):
+        prev, cur = torch.randn(n, 4, generator=g) * 2, torch.randn(n, 4, generator=g) * 2
+        cases.append(((prev, cur), float(kl_to_previous(prev, cur))))
+    as_float = lambda e, a: _close(e, float(a) if hasattr(a, "__float__") else a, 1e-5)
+    return run_check("KL to the previous generation", student, cases, compare=as_float)

@@ -365,6 +365,98 @@ def sample_efficiency(n_episodes: Sequence[int], returns: Mapping[str, np.ndarra
     return fig
 
 
+# ------------------------------------------------------------ chapter 6: self-play
+
+def selfplay_generations(history: Mapping, title: str = "Evaluation reward across generations") -> plt.Figure:
+    """Per generation: mean return on the gate's paired development episodes (training
+    conditions) and on the nominal validation seeds; rejected candidates hollow."""
+    gens = np.asarray(history["generation"])
+    accepted = np.asarray(history["accepted"], dtype=bool)
+    fig, ax = plt.subplots(figsize=(7.5, 4))
+    for key, label, style in (("gate_mean", "gate episodes (training conditions)", "-"),
+                              ("validation_mean", "validation seeds (nominal)", "--")):
+        values = np.asarray(history[key], dtype=float)
+        ax.plot(gens, values, style, color=color("self-play"), lw=1.6, label=label)
+        ax.scatter(gens[accepted], values[accepted], color=color("self-play"), zorder=3, s=40)
+        ax.scatter(gens[~accepted], values[~accepted], facecolor="white", edgecolor=color("self-play"),
+                   zorder=3, s=40)
+    ax.set_xlabel("generation (filled: joined the league, hollow: rejected by the gate)")
+    ax.set_ylabel("mean return")
+    ax.set_title(title)
+    ax.legend(fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def selfplay_losses(history: Mapping, terms: Sequence[str]) -> plt.Figure:
+    """Each term of the multi-objective loss over training, one panel per term
+    (their scales differ by orders of magnitude)."""
+    steps = np.asarray(history["loss_steps"]) / 1000
+    fig, axes = plt.subplots(1, len(terms), figsize=(2.6 * len(terms), 3.2))
+    for ax, term in zip(np.atleast_1d(axes), terms):
+        ax.plot(steps, history[f"loss {term}"], color=color("self-play"), lw=1.2)
+        ax.set_title(term, fontsize=11)
+        ax.set_xlabel("env steps (thousands)")
+    fig.suptitle("Self-play training loss over time, by term", fontweight="bold")
+    fig.tight_layout()
+    return fig
+
+
+def win_rate_heatmap(matrix: np.ndarray, labels: Sequence[str]) -> plt.Figure:
+    """The league's win-rate matrix: share of paired episodes the row member wins against the column."""
+    fig, ax = plt.subplots(figsize=(1.0 * len(labels) + 2.5, 0.8 * len(labels) + 1.8))
+    sns.heatmap(np.asarray(matrix) * 100, annot=True, fmt=".0f", cmap="vlag", center=50, vmin=0, vmax=100,
+                xticklabels=labels, yticklabels=labels, cbar_kws={"label": "row wins (%)"}, ax=ax)
+    ax.set_xlabel("opponent")
+    ax.set_ylabel("league member")
+    ax.set_title("Who beats whom, on the same seeds and conditions")
+    fig.tight_layout()
+    return fig
+
+
+def opponent_frequencies(counts: Sequence[Sequence[int]]) -> plt.Figure:
+    """Per generation, the share of training episodes played against each league member."""
+    width = max(len(c) for c in counts)
+    shares = np.array([np.pad(np.asarray(c, float), (0, width - len(c))) for c in counts])
+    shares = shares / np.maximum(shares.sum(axis=1, keepdims=True), 1)
+    palette = sns.color_palette("crest", width)
+    fig, ax = plt.subplots(figsize=(7.5, 3.8))
+    bottom = np.zeros(len(shares))
+    gens = np.arange(1, len(shares) + 1)
+    for j in range(width):
+        ax.bar(gens, shares[:, j] * 100, bottom=bottom * 100, color=palette[j], label=f"member {j}")
+        bottom += shares[:, j]
+    ax.set_xlabel("generation being trained")
+    ax.set_ylabel("episodes against (%)")
+    ax.set_title("Opponent selection")
+    ax.legend(fontsize=8, ncol=min(width, 4), loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    fig.tight_layout()
+    return fig
+
+
+def suite_results(results: Mapping[str, Mapping[str, object]]) -> plt.Figure:
+    """Mean return per condition for each agent, with the 95% CI of the mean.
+
+    ``results`` maps agent -> condition -> EvalResult (as ``evaluate_suite`` returns)."""
+    agents = list(results)
+    conditions = list(next(iter(results.values())))
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    width = 0.8 / len(agents)
+    x = np.arange(len(conditions))
+    for i, agent in enumerate(agents):
+        means = np.array([results[agent][c].mean for c in conditions])
+        cis = np.array([results[agent][c].ci() for c in conditions])
+        err = np.abs(cis.T - means)
+        ax.bar(x + (i - (len(agents) - 1) / 2) * width, means, width, yerr=err, capsize=3,
+               color=color(agent), label=agent)
+    ax.set_xticks(x, conditions, rotation=20, ha="right")
+    ax.set_ylabel("mean return (95% CI)")
+    ax.set_title("The robustness suite")
+    ax.legend(fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
 # ------------------------------------------------------------ chapter 8: every agent side by side
 
 def agent_bars(results: Sequence, report: Mapping[str, tuple[float, float]] | None = None) -> plt.Figure:

@@ -273,7 +273,8 @@ def _new_roots(live: list[_Tree], net, config: MCTSConfig) -> None:
     priors = softened_priors(net(np.stack([tr.obs for tr in live])), config.prior_temperature)
     for tr, p in zip(live, priors):
         if tr.root is None:
-            tr.root, tr.bounds = Node(p), MinMax()
+            tr.root = Node(p)
+        tr.bounds = MinMax()        # Q normalised by this step's backups only, kept subtree or not
         tr.root.prior = p
         tr.root_snap = snapshot(tr.real)
         if config.root_noise > 0:
@@ -340,10 +341,7 @@ def _act(tr: _Tree, config: MCTSConfig, max_steps: int) -> None:
     steps = len(tr.trace["act"])
     tr.terminated = bool(term)
     tr.truncated = (not term) and (bool(trunc) or steps >= max_steps)
-    child = root.children[a] if config.reuse else None
-    tr.root = child                            # None: a fresh root next step
-    if child is None:
-        tr.bounds = MinMax()
+    tr.root = root.children[a] if config.reuse else None     # None: a fresh root next step
 
 
 def plan_step(prior: Agent, env, seed: int, obs: np.ndarray, config: MCTSConfig = MCTSConfig(),

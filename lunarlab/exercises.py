@@ -246,6 +246,39 @@ def check_noise_matched(student: Callable) -> Verdict:
                      [((c,), reference_noise_matched(c)) for c in configs], compare=same)
 
 
+def reference_aggregate_disagreements(S_agg, a_agg, S_new, a_learner, expert_label, tol):
+    """DAgger's aggregation, asking the expert only about the new states where the
+    learner's move differs from the expert's by more than ``tol``."""
+    labels = expert_label(S_new)
+    wrong = np.abs(np.asarray(a_learner) - labels) > tol
+    return np.vstack([S_agg, S_new[wrong]]), np.concatenate([a_agg, labels[wrong]])
+
+
+def check_aggregate_disagreements(student: Callable) -> Verdict:
+    """Exercise 2a: aggregation restricted to the states the learner gets wrong."""
+    S_agg = np.array([[0.0, 0.1], [0.1, 0.2]])
+    a_agg = np.array([0.05, -0.02])
+    S_new = np.array([[0.2, 0.9], [0.3, -0.4], [0.4, 0.0], [0.5, 0.1]])
+    a_learner = np.array([0.15, 0.15, 0.001, -0.06])
+
+    def label(S):
+        return np.clip(-0.5 * np.asarray(S)[:, 1], -0.15, 0.15)
+
+    def same(expected, actual):
+        try:
+            (S_e, a_e), (S_a, a_a) = expected, actual
+        except (TypeError, ValueError):
+            return False
+        return _close(S_e, S_a, 1e-9) and _close(a_e, a_a, 1e-9)
+
+    cases = []
+    for old, tol in (((S_agg, a_agg), 0.02), ((S_agg, a_agg), 0.0005),
+                     ((S_agg[:0], a_agg[:0]), 0.005)):
+        args = (*old, S_new, a_learner, label, tol)
+        cases.append((args, reference_aggregate_disagreements(*args)))
+    return run_check("aggregation of disagreements", student, cases, compare=same)
+
+
 # ------------------------------------------------------------ chapter 4: behavioral cloning
 
 def check_cloning_loss(student: Callable) -> Verdict:
@@ -402,3 +435,38 @@ def check_kl_to_previous(student: Callable) -> Verdict:
         cases.append(((prev, cur), float(kl_to_previous(prev, cur))))
     as_float = lambda e, a: _close(e, float(a) if hasattr(a, "__float__") else a, 1e-5)
     return run_check("KL to the previous generation", student, cases, compare=as_float)
+
+
+# ------------------------------------------------------------ chapter 7: MCTS
+
+def check_puct_score(student: Callable) -> Verdict:
+    """Exercise: PUCT for one node, ``q_norm + c * prior * sqrt(N) / (1 + n)`` per action,
+    where N is the node's visits (at least 1) and n each action's."""
+    from .mcts import MinMax, Node, puct_scores
+
+    cases = []
+    for q, prior, n, c in (([0.2, 0.9, 0.5, 0.0], [0.4, 0.1, 0.3, 0.2], [3, 1, 2, 1], 1.0),
+                           ([0.0, 0.0, 0.0, 0.0], [0.7, 0.1, 0.1, 0.1], [0, 0, 0, 0], 1.5),
+                           ([1.0, 0.5, 0.25, 0.0], [0.25] * 4, [10, 4, 1, 1], 0.5)):
+        node = Node(np.array(prior, dtype=float))
+        node.N = np.array(n, dtype=float)
+        node.W = np.array(q, dtype=float) * node.N
+        bounds = MinMax()
+        bounds.update(0.0)
+        bounds.update(1.0)                      # Q already lies in [0, 1]
+        q_in = np.where(node.N > 0, node.W / np.maximum(node.N, 1),
+                        node.W.sum() / node.N.sum() if node.N.sum() else 0.0)
+        cases.append(((q_in, node.prior.copy(), node.N.copy(), c), puct_scores(node, bounds, c)))
+    return run_check("PUCT score", student, cases, atol=1e-6)
+
+
+def check_visit_target(student: Callable) -> Verdict:
+    """Exercise: root visit counts to a training distribution, ``N ** (1 / T)`` normalised."""
+    from .mcts import visit_targets
+
+    cases = []
+    for visits, t in (([[6, 2, 0, 2]], 1.0), ([[6, 2, 0, 2]], 0.5), ([[1, 1, 1, 13], [4, 4, 8, 0]], 2.0),
+                      ([[3, 0, 0, 0]], 0.25)):
+        v = np.array(visits, dtype=float)
+        cases.append(((v.copy(), t), visit_targets(v, t)))
+    return run_check("visit counts to a target", student, cases, atol=1e-6)

@@ -116,3 +116,34 @@ def test_self_play_records_every_generation_and_keeps_the_best():
     net.load_state_dict(out["state_dict"])
     with pytest.raises(ValueError, match="generations"):
         SelfPlayConfig(generations=7)
+
+
+def stub(*args):
+    raise NotImplementedError
+
+
+def test_puct_exercise_check_rejects_known_wrong_answers():
+    from lunarlab import exercises
+
+    right = lambda q, p, n, c: q + c * p * np.sqrt(max(n.sum(), 1.0)) / (1.0 + n)
+    assert exercises.check_puct_score(right)
+    assert not exercises.check_puct_score(stub)
+    wrong = [lambda q, p, n, c: q + c * p * n.sum() / (1.0 + n),                     # no square root
+             lambda q, p, n, c: q + c * p * np.sqrt(max(n.sum(), 1.0)) / np.maximum(n, 1),  # no +1
+             lambda q, p, n, c: c * p * np.sqrt(max(n.sum(), 1.0)) / (1.0 + n)]        # no Q
+    for fn in wrong:
+        with pytest.raises(exercises.ExerciseFailed):
+            exercises.check_puct_score(fn)
+
+
+def test_visit_target_exercise_check_rejects_known_wrong_answers():
+    from lunarlab import exercises
+
+    assert exercises.check_visit_target(lambda v, t: v ** (1 / t) / (v ** (1 / t)).sum(axis=1, keepdims=True))
+    assert not exercises.check_visit_target(stub)
+    wrong = [lambda v, t: v / v.sum(axis=1, keepdims=True),                      # ignores the temperature
+             lambda v, t: v ** t / (v ** t).sum(axis=1, keepdims=True),             # T instead of 1 / T
+             lambda v, t: v ** (1 / t) / (v ** (1 / t)).sum()]                      # normalised over the batch
+    for fn in wrong:
+        with pytest.raises(exercises.ExerciseFailed):
+            exercises.check_visit_target(fn)

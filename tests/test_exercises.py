@@ -228,3 +228,28 @@ def test_n_step_returns_check_and_hand_values():
                lambda r, n, g, d: (np.asarray(r, float), np.full(len(r), g), np.zeros(len(r)))):
         with pytest.raises(ExerciseFailed, match="expected"):
             exercises.check_n_step_returns(fn)
+
+
+def test_aggregate_disagreements_check():
+    ref = exercises.reference_aggregate_disagreements
+    assert exercises.check_aggregate_disagreements(ref)
+    assert not exercises.check_aggregate_disagreements(stub)
+
+    def keep(S, a, Sn, an, lab, tol, which):
+        labels = lab(Sn)
+        mask = which(np.abs(an - labels), tol)
+        return np.vstack([S, Sn[mask]]), np.concatenate([a, labels[mask]])
+
+    wrong = {
+        "every new state": lambda S, a, Sn, an, lab, tol: (np.vstack([S, Sn]), np.concatenate([a, lab(Sn)])),
+        "the agreeing states": lambda *x: keep(*x, lambda d, t: d <= t),
+        "learner's moves as labels": lambda S, a, Sn, an, lab, tol: (
+            np.vstack([S, Sn[np.abs(an - lab(Sn)) > tol]]),
+            np.concatenate([a, an[np.abs(an - lab(Sn)) > tol]])),
+        "forgets old data": lambda S, a, Sn, an, lab, tol: (
+            Sn[np.abs(an - lab(Sn)) > tol], lab(Sn)[np.abs(an - lab(Sn)) > tol]),
+        "tolerance ignored": lambda *x: keep(*x[:5], 0.0, lambda d, t: d > t),
+    }
+    for name, fn in wrong.items():
+        with pytest.raises(ExerciseFailed, match="expected"):
+            exercises.check_aggregate_disagreements(fn)

@@ -20,7 +20,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .envs import MAX_STEPS, Perturbation, make_env
-from .rollout import Agent, Episode, greedy_actions
+from .rollout import Agent, Episode, greedy_actions, run_episodes
 
 MAX_BYTES = 2_000_000   # the issue's limit for one animation
 FPS = 50                # LunarLander's own frame rate
@@ -45,8 +45,11 @@ class Recording:
 
     def caption(self, name: str) -> str:
         """One line for the page: who flew, on which seed, the return and the outcome."""
-        return (f"{name}, seed {self.episode.seed}: return {self.ret:.1f}, {self.outcome} "
-                f"after {len(self.episode)} steps")
+        return caption(name, self.episode.seed, self.ret, self.outcome, len(self.episode))
+
+
+def caption(name: str, seed: int, ret: float, outcome: str, steps: int) -> str:
+    return f"{name}, seed {seed}: return {ret:.1f}, {outcome} after {steps} steps"
 
 
 def fly_and_render(agent: Agent | None, seed: int, perturbation: Perturbation | Mapping | None = None,
@@ -134,3 +137,33 @@ def record(agent: Agent | None, seed: int, out: str | os.PathLike,
     out.write_bytes(data)
     return Recording(path=out, episode=episode, frames_kept=len(kept_frames(frames, every)),
                      size_bytes=len(data))
+
+
+def scored_landing(agent: Agent, fingerprint: str, seed: int, seeds: Sequence[int], name: str = "agent") -> dict:
+    """The GIF of the episode on ``seed`` exactly as an evaluation over ``seeds`` flew it (all
+    seeds in lockstep, as :func:`lunarlab.evaluate.evaluate` does), cached by the agent's
+    ``fingerprint`` and the seeds. Returns ``{"gif": bytes, "seed", "ret", "outcome", "steps",
+    "caption"}``."""
+    import tempfile
+
+    import torch
+
+    from .artifacts import cached
+
+    seeds = [int(s) for s in seeds]
+    if int(seed) not in seeds:
+        raise ValueError(f"seed {seed} is not among the {len(seeds)} evaluation seeds given")
+
+    def build(_) -> dict:
+        episode = {e.seed: e for e in run_episodes(agent, seeds)}[int(seed)]
+        with tempfile.TemporaryDirectory() as folder:
+            rec = record(None, seed, Path(folder) / "landing.gif", actions=episode.actions)
+            data = rec.path.read_bytes()
+        return {"gif": torch.frombuffer(bytearray(data), dtype=torch.uint8), "ret": rec.ret,
+                "outcome": rec.outcome, "steps": len(rec.episode)}
+
+    key = {"agent": fingerprint, "seed": int(seed), "seeds": seeds}
+    stored = cached(f"landing-{name.replace(' ', '_')}", key, build)
+    gif = stored["gif"].numpy().tobytes()
+    return {"gif": gif, "seed": int(seed), "ret": stored["ret"], "outcome": stored["outcome"],
+            "steps": stored["steps"], "caption": caption(name, seed, stored["ret"], stored["outcome"], stored["steps"])}

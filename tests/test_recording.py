@@ -64,3 +64,20 @@ def test_bad_arguments_are_refused(tmp_path):
         recording.record(heuristic_policy, SEED, tmp_path / "landing.mp4")
     with pytest.raises(ValueError, match="every"):
         recording.encode_gif([np.zeros((4, 4, 3), np.uint8)], every=0)
+
+
+def test_scored_landing_is_the_lockstep_episode_and_is_cached(tmp_path, monkeypatch):
+    from lunarlab.rollout import run_episodes
+
+    monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path / "cache"))
+    seeds = [SEED, SEED + 1, SEED + 2]
+    landing = recording.scored_landing(heuristic_policy, "h", SEED + 1, seeds, name="heuristic")
+    reference = run_episodes(heuristic_policy, seeds)[1]
+    assert landing["ret"] == pytest.approx(reference.ret) and landing["outcome"] == reference.outcome
+    assert landing["gif"][:6] in (b"GIF87a", b"GIF89a") and len(landing["gif"]) <= recording.MAX_BYTES
+    assert landing["steps"] == len(reference) and "return" in landing["caption"]
+    assert len(list((tmp_path / "cache").glob("landing-heuristic-*.pt"))) == 1
+    again = recording.scored_landing(heuristic_policy, "h", SEED + 1, seeds, name="heuristic")
+    assert again["gif"] == landing["gif"]
+    with pytest.raises(ValueError, match="not among"):
+        recording.scored_landing(heuristic_policy, "h", 5, seeds)

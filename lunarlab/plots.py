@@ -142,23 +142,27 @@ def horizon_sweep(horizons: Sequence[int], costs: Mapping[str, np.ndarray],
                   bounds: Mapping[str, np.ndarray] | None = None) -> plt.Figure:
     """Measured cost (steps off the road) against horizon T, log-log, with the bounds
     (``bounds[label]``: one value per horizon)."""
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(7, 5))
     horizons = np.asarray(horizons)
     for name, values in costs.items():
         values = np.asarray(values)
         mean = values.mean(axis=1)
+        floor = " (measured; 0 drawn at 0.01)" if np.any(mean < 1e-2) else " (measured)"
         ax.errorbar(horizons, np.maximum(mean, 1e-2), yerr=values.std(axis=1), marker="o",
-                    capsize=3, color=color(name), label=f"{name} (measured)")
+                    capsize=3, color=color(name), label=name + floor)
     for (label, values), style in zip((bounds or {}).items(), ("--", "-.", ":")):
         ax.plot(horizons, values, style, color="black", label=label)
     ref = costs["BC"].mean(axis=1)[-1] * (horizons / horizons[-1])
     ax.plot(horizons, ref, ":", color="gray", label="linear growth (reference)")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.set_xticks(horizons, [str(int(h)) for h in horizons])
+    ax.minorticks_off()
     ax.set_xlabel("horizon T (steps)")
     ax.set_ylabel("steps off the road per rollout")
     ax.set_title("Cost against horizon")
-    ax.legend(fontsize="small")
+    ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2,
+              frameon=False)
     fig.tight_layout()
     return fig
 

@@ -1,0 +1,26 @@
+"""The palette: one colour per agent, whatever the label says around the name."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+
+from lunarlab import plots
+
+
+def test_one_colour_per_agent():
+    assert plots.color("DQN expert") == plots.color("expert")
+    assert plots.color("DAgger, seed 2") == plots.color("DAgger") != plots.color("BC")
+    assert plots.color("BC, noisy demonstrations") == plots.color("BC")
+    assert plots.color("someone else") == plots.NEUTRAL
+    assert len(set(plots.AGENT_COLORS.values())) == len(plots.AGENT_COLORS)
+
+
+def test_figures_draw():
+    fig = plots.dagger_rounds([0.6, 0.65, 0.7], [0.2, 0.1])
+    assert len(fig.axes) == 2 and len(fig.axes[1].lines[0].get_xdata()) == 2
+    costs = {"BC": np.ones((2, 3)), "DAgger": np.zeros((2, 3))}
+    fig = plots.horizon_sweep([50, 100], costs, bounds={"a": np.array([10.0, 40.0])})
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert "a" in labels and any("0 drawn at 0.01" in x for x in labels)

@@ -93,18 +93,46 @@ def paired_statistic_ci(a: Sequence[float], b: Sequence[float], statistic: Calla
 VERDICTS = ("holds", "not told apart", "does not hold", "not checked")
 
 
+def on_common_seeds(a, b):
+    """``a`` and ``b`` (EvalResults) cut to the seeds both were flown on, in ``a``'s order: an
+    agent too costly for every seed (a planner) is compared on the seeds it flew."""
+    import dataclasses
+
+    if a.seeds == b.seeds:
+        return a, b
+    shared = [s for s in a.seeds if s in set(b.seeds)]
+    if not shared:
+        raise ValueError(f"{a.name!r} and {b.name!r} share no seed")
+
+    def cut(r):
+        where = {s: i for i, s in enumerate(r.seeds)}
+        idx = [where[s] for s in shared]
+        return dataclasses.replace(r, seeds=tuple(shared), returns=np.asarray(r.returns)[idx],
+                                   outcomes=tuple(r.outcomes[i] for i in idx),
+                                   lengths=np.asarray(r.lengths)[idx],
+                                   episodes=tuple(r.episodes[i] for i in idx) if r.episodes else ())
+    return cut(a), cut(b)
+
+
+def paired(a, b, level: float = 0.95):
+    """:func:`lunarlab.evaluate.compare` on the seeds both agents flew."""
+    from .evaluate import compare
+
+    return compare(*on_common_seeds(a, b), level)
+
+
 def beats(a, b, spread: bool = False) -> tuple[str, str]:
     """Verdict on "``a`` beats ``b``" for two EvalResults on the same seeds: a higher mean
     or, with ``spread=True``, a lower standard deviation. It holds only if the paired 95%
     CI of the advantage lies above zero; "not told apart" if the CI straddles zero.
     Returns ``(verdict, the measured figure in words)``."""
-    from .evaluate import compare
-
     if spread:
+        if hasattr(a, "seeds") and hasattr(b, "seeds"):
+            a, b = on_common_seeds(a, b)
         d, lo, hi = paired_statistic_ci(b.returns, a.returns)      # std(b) - std(a)
         what = "spread lower by"
     else:
-        c = compare(a, b)
+        c = paired(a, b)
         (d, (lo, hi)), what = (c.mean, c.ci), "mean higher by"
     verdict = "holds" if lo > 0 else "not told apart" if hi >= 0 else "does not hold"
     return verdict, f"{a.name} vs {b.name}: {what} {d:+.1f} (95% CI {lo:+.1f} to {hi:+.1f})"
@@ -120,9 +148,7 @@ def beats_all(a, rivals, spread: bool = False) -> tuple[str, str]:
 
 def matches(a, b) -> tuple[str, str]:
     """Verdict on "``a`` matches ``b`` in mean": holds if the paired 95% CI includes zero."""
-    from .evaluate import compare
-
-    c = compare(a, b)
+    c = paired(a, b)
     verdict = "does not hold" if c.excludes_zero else "holds"
     return verdict, f"{a.name} - {b.name}: {c.mean:+.1f} (95% CI {c.ci[0]:+.1f} to {c.ci[1]:+.1f})"
 

@@ -79,3 +79,17 @@ def test_above_and_close_to():
     assert verdicts.above(r, r.mean)[0] == "not told apart"
     assert verdicts.close_to(93.0, 93.9, 2.0, "match")[0] == "holds"
     assert verdicts.close_to(72.4, 93.9, 2.0, "match")[0] == "does not hold"
+
+
+def test_agents_flown_on_fewer_seeds_are_compared_on_the_shared_ones():
+    import dataclasses
+
+    rng = np.random.default_rng(6)
+    full = _result("full", rng.normal(250, 30, 100))
+    few = dataclasses.replace(_result("few", full.returns[:20] + 10), seeds=full.seeds[:20])
+    a, b = verdicts.on_common_seeds(few, full)
+    assert a.seeds == b.seeds == full.seeds[:20] and np.allclose(a.returns - b.returns, 10)
+    assert verdicts.paired(few, full).n == 20 and verdicts.beats(few, full)[0] == "holds"
+    assert verdicts.beats(few, full, spread=True)[0] == "not told apart"
+    with pytest.raises(ValueError, match="share no seed"):
+        verdicts.on_common_seeds(few, dataclasses.replace(full, seeds=tuple(range(500, 600))))

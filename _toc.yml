@@ -10,6 +10,9 @@ parts:
       - file: book/03-dqn-expert
       - file: book/04-behavioral-cloning
       - file: book/05-dagger
+  - caption: Beyond imitation
+    chapters:
+      - file: book/06-self-play
   - caption: Side by side
     chapters:
       - file: book/08-comparison

@@ -79,23 +79,25 @@ class SelfPlayConfig:
     curriculum: bool = True             # condition kinds weighted by how often the learner loses there
     episodes_per_round: int = 32        # episodes planned (and their opponents flown) at a time
     # enhanced reward
-    win_bonus: float = 20.0             # + on a won episode, - on a lost one (0: off)
+    win_bonus: float = 5.0              # + on a won episode, - on a lost one (0: off)
     safety_cost: float = 1.0            # weight of the per-step safety cost (0: off)
     # multi-objective loss
     td_weight: float = 1.0              # the critic's TD loss (it touches the critic only)
-    critic_weight: float = 1.0          # policy: cross-entropy toward the critic's greedy action
+    critic_weight: float = 0.1          # policy: cross-entropy toward the critic's greedy action
     ce_weight: float = 0.5              # policy: cross-entropy toward the expert's labels
     kl_weight: float = 0.5              # policy: KL to the previous accepted generation
-    safety_weight: float = 0.1
+    safety_weight: float = 0.3
     entropy_weight: float = 0.01
     danger_steps: int = 10              # actions this close before a crash count as catastrophic
     # gate
     gate: bool = True                   # False: every candidate joins the league
     gate_share: float = 0.55            # share of paired gate seeds the candidate must win
+    reset_on_reject: bool = True        # a rejected candidate's policy goes back to the champion's
     # learning
     gamma: float = 0.99
     n_step: int = 3
-    lr: float = 1e-4
+    lr: float = 1e-4                    # the policy's learning rate
+    critic_lr: float = 2e-5             # the critic's: slow, so its ranking of actions survives new rewards
     batch_size: int = 128
     ce_batch_size: int = 128
     train_frequency: int = 4            # env steps per gradient step
@@ -121,7 +123,7 @@ class SelfPlayConfig:
         _envs.check_training_seed(self.seed)
         _envs.check_training_seed(self.demo_seed_offset)
         _envs.check_training_seed(self.demo_seed_offset + self.demo_episodes - 1)
-        for name in ("league", "curriculum", "gate"):
+        for name in ("league", "curriculum", "gate", "reset_on_reject"):
             need(isinstance(getattr(self, name), bool), name, "must be True or False")
         need(self.opponents in OPPONENT_SELECTION, "opponents", f"allowed are {OPPONENT_SELECTION}")
         for name in ("win_bonus", "safety_cost", "td_weight", "critic_weight", "ce_weight", "kl_weight",
@@ -131,6 +133,7 @@ class SelfPlayConfig:
         need(0.5 <= self.gate_share <= 1.0, "gate_share", "must lie in [0.5, 1]")
         need(0.0 <= self.gamma < 1.0, "gamma", "must lie in [0, 1)")
         need(math.isfinite(self.lr) and self.lr > 0, "lr", "must be > 0")
+        need(math.isfinite(self.critic_lr) and self.critic_lr > 0, "critic_lr", "must be > 0")
         need(0.0 < self.tau <= 1.0, "tau", "must lie in (0, 1]")
         need(0.0 <= self.epsilon < 1.0, "epsilon", "must lie in [0, 1)")
         need(self.max_grad_norm > 0, "max_grad_norm", "must be > 0")
@@ -157,7 +160,7 @@ ABLATIONS = {
     "safety loss": {"safety_weight": 0.0},
     "entropy bonus": {"entropy_weight": 0.0},
     "gate": {"gate": False},
-    "kl and gate": {"kl_weight": 0.0, "gate": False},
+    "kl and gate": {"kl_weight": 0.0, "gate": False, "reset_on_reject": False},
 }
 
 
@@ -384,7 +387,8 @@ def train_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig =
     demo = demonstrations(expert, range(cfg.demo_seed_offset, cfg.demo_seed_offset + cfg.demo_episodes))
     net = SelfPlayNet(copy.deepcopy(start), copy.deepcopy(expert)).train()
     target = copy.deepcopy(net).eval()
-    optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    optimizer = torch.optim.Adam([{"params": net.policy.parameters(), "lr": cfg.lr},
+                                  {"params": net.critic.parameters(), "lr": cfg.critic_lr}])
     demo_obs, demo_act = torch.from_numpy(demo.observations), torch.from_numpy(demo.actions).long()
 
     def frozen(module):
@@ -463,7 +467,7 @@ def train_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig =
         obs = np.stack([start_episode(i, counts_opp, counts_kind) for i in range(cfg.n_envs)]).astype(np.float32)
         for w in writers:
             w.pending.clear()
-        gen_end = generation * cfg.steps_per_generation
+        gen_start, gen_end = step, generation * cfg.steps_per_generation
         while step < gen_end:
             # --- act: greedy with a little epsilon
             with torch.no_grad():
@@ -500,6 +504,11 @@ def train_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig =
             # --- learn
             if len(buffer) >= 2_000:
                 budget += cfg.n_envs / cfg.train_frequency
+                # both learning rates fall to 0 along a cosine within each generation, so that
+                # every candidate is a settled fit, not wherever the last minibatch left it
+                frac = (step - gen_start) / (gen_end - gen_start)
+                for group, base in zip(optimizer.param_groups, (cfg.lr, cfg.critic_lr)):
+                    group["lr"] = 0.5 * base * (1 + math.cos(math.pi * frac))
                 while budget >= 1.0:
                     budget -= 1.0
                     pick = torch.from_numpy(rng.integers(0, len(demo_obs), size=cfg.ce_batch_size))
@@ -540,6 +549,8 @@ def train_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig =
             league.append(candidate)
             record.append([])
             champion, champion_gate = candidate, cand_gate
+        elif cfg.reset_on_reject:  # back to the champion's policy; the critic keeps what it learned
+            net.policy.load_state_dict(champion.policy.state_dict())
         bar.set_postfix({"gen": generation, "gate": f"{share:.2f}", "league": len(league)}, refresh=False)
     bar.close()
 

@@ -124,15 +124,17 @@ def _set_function(cells, name, source):
 @pytest.fixture(scope="module")
 def three_verdicts(tmp_path_factory):
     """Chapter 1's student edition: its exercise solved, chapter 2's appended and answered wrongly
-    (the learner's own moves aggregated, a known mistake), chapter 4's appended and left untouched."""
+    (the learner's own moves kept as labels, a known mistake), chapter 4's appended and left untouched."""
     folder = tmp_path_factory.mktemp("learner")
     book.write_edition(folder, student=True)
     nb = nbformat.read(folder / "01-mdp.ipynb", as_version=4)
     _solve(nb, "01-mdp")
 
     road = _cells_of_exercise(nbformat.read(folder / "02-toy-road.ipynb", as_version=4), "ex-dagger-aggregate")
-    _set_function(road, "aggregate", "def aggregate(S_agg, a_agg, S_new, a_learner, expert_label):\n"
-                                     "    return np.vstack([S_agg, S_new]), np.concatenate([a_agg, a_learner])\n")
+    _set_function(road, "aggregate_disagreements",
+                  "def aggregate_disagreements(S_agg, a_agg, S_new, a_learner, expert_label, tol):\n"
+                  "    wrong = np.abs(a_learner - expert_label(S_new)) > tol\n"
+                  "    return np.vstack([S_agg, S_new[wrong]]), np.concatenate([a_agg, a_learner[wrong]])\n")
     cloning = _cells_of_exercise(nbformat.read(folder / "04-behavioral-cloning.ipynb", as_version=4),
                                  "ex-cloning-loss")
     nb.cells += road + cloning

@@ -43,7 +43,6 @@ import hashlib
 import importlib
 import importlib.util
 import inspect
-import time
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
@@ -157,23 +156,6 @@ STUDENT_CONFIGS = {
 }
 
 
-def _training_minutes(method: str, expert, config, history: Mapping) -> float:
-    """Minutes the student's training took. Read from the history when it records its wall
-    time; else timed once, by training the same student again, and cached."""
-    if "wall_seconds" in history:
-        return history["wall_seconds"] / 60
-    from . import imitation
-    from .artifacts import cached, fingerprint
-
-    def build(_):
-        start = time.perf_counter()
-        imitation.METHODS[method](expert, config)
-        return {"seconds": time.perf_counter() - start}
-
-    key = {"method": method, "config": dataclasses.asdict(config), "expert": fingerprint(expert)}
-    return cached(f"training-time-{method.lower()}", key, build, code=[imitation])["seconds"] / 60
-
-
 def _load_student(name: str) -> Callable[[bool], LoadedAgent]:
     def load(progress: bool) -> LoadedAgent:
         from .artifacts import fingerprint
@@ -187,7 +169,7 @@ def _load_student(name: str) -> Callable[[bool], LoadedAgent]:
         states = history["states"]
         labels = int(states[-1] if isinstance(states, (list, tuple)) else states)
         cost = TrainingCost(env_steps=labels, expert_labels=labels,
-                            minutes=_training_minutes(method, expert, config, history), upstream=("expert",))
+                            minutes=history["wall_seconds"] / 60, upstream=("expert",))
         return LoadedAgent(AGENTS[name], student, fingerprint(student), cost, history=history)
     return load
 

@@ -363,6 +363,7 @@ def train_dqn(config: DQNConfig = DQNConfig(), progress: bool = True) -> dict:
                     history["losses"].append(loss_sum / loss_count)
                     loss_sum, loss_count = 0.0, 0
 
+        # --- log: epsilon and the recent return, every 250 rounds
         if step % (cfg.n_envs * 250) == 0:
             history["epsilon_steps"].append(step)
             history["epsilon"].append(eps)

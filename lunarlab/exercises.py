@@ -101,44 +101,6 @@ def check_discounted_return(student: Callable[[Sequence[float], float], float]) 
 
 # ------------------------------------------------------------ chapter 3
 
-def reference_double_dqn_target(rewards, next_q_online, next_q_target, dones, gamma):
-    """y = r + gamma * (1 - done) * Q_target(s', argmax_a Q_online(s', a))."""
-    import torch
-
-    best = next_q_online.argmax(dim=1, keepdim=True)
-    return rewards + gamma * (1.0 - dones) * next_q_target.gather(1, best).squeeze(1)
-
-
-def check_double_dqn_target(student: Callable) -> Verdict:
-    """Exercise 3: the Double DQN target on torch tensors.
-
-    The cases are built so that the vanilla DQN target (max over the target
-    network) and a target that bootstraps through terminal states both fail.
-    """
-    import torch
-
-    def t(x):
-        return torch.tensor(x, dtype=torch.float32)
-
-    raw = [
-        # online and target nets disagree on the best next action
-        ([1.0, -0.5, 2.0], [[1.0, 3.0], [0.0, -1.0], [5.0, 4.0]],
-         [[10.0, 2.0], [1.0, 7.0], [0.5, 6.0]], [0.0, 0.0, 0.0], 0.9),
-        # terminal transitions: no bootstrap
-        ([100.0, -100.0, 0.3], [[2.0, 1.0, 0.0], [0.0, 0.0, 9.0], [1.0, 4.0, 2.0]],
-         [[8.0, 9.0, 1.0], [3.0, 5.0, 2.0], [6.0, 3.0, 7.0]], [1.0, 1.0, 0.0], 0.99),
-        # a discount of 0 keeps only the reward; a per-sample discount (n-step returns)
-        ([0.5, 1.5], [[0.0, 1.0], [1.0, 0.0]], [[4.0, 2.0], [3.0, 8.0]], [0.0, 0.0], 0.0),
-        ([1.0, 2.0], [[0.0, 1.0], [1.0, 0.0]], [[4.0, 2.0], [3.0, 8.0]], [0.0, 1.0], [0.5, 0.25]),
-    ]
-    cases = []
-    for r, qo, qt, d, g in raw:
-        g = t(g) if isinstance(g, list) else g
-        args = (t(r), t(qo), t(qt), t(d), g)
-        cases.append((args, reference_double_dqn_target(*args).numpy()))
-    return run_check("Double DQN target", student, cases, atol=1e-4)
-
-
 def reference_huber(prediction, target, delta=1.0):
     """Mean Huber loss: 0.5 x^2 where |x| <= delta, delta (|x| - 0.5 delta) beyond."""
     import torch
@@ -196,30 +158,6 @@ def check_n_step_returns(student: Callable) -> Verdict:
 
 
 # ------------------------------------------------------------ chapter 2
-
-def check_aggregate(student: Callable) -> Verdict:
-    """Exercise 2: DAgger's aggregation step on the toy road."""
-    from .road import aggregate
-
-    S_agg = np.array([[0.0, 0.1], [0.1, 0.2]])
-    a_agg = np.array([0.05, -0.02])
-    S_new = np.array([[0.2, 0.9], [0.3, -0.4], [0.4, 0.0]])
-    a_learner = np.array([0.15, 0.15, -0.15])
-
-    def label(S):
-        return np.clip(-0.5 * np.asarray(S)[:, 1], -0.15, 0.15)
-
-    def same(expected, actual):
-        try:
-            (S_e, a_e), (S_a, a_a) = expected, actual
-        except (TypeError, ValueError):
-            return False
-        return _close(S_e, S_a, 1e-9) and _close(a_e, a_a, 1e-9)
-
-    cases = [((S_agg, a_agg, S_new, a_learner, label), aggregate(S_agg, a_agg, S_new, a_learner, label)),
-             ((S_agg[:0], a_agg[:0], S_new, a_learner, label), aggregate(S_agg[:0], a_agg[:0], S_new, a_learner, label))]
-    return run_check("DAgger aggregation", student, cases, compare=same)
-
 
 def reference_noise_matched(config):
     """The road's config with demonstrations as noisy as deployment."""
@@ -327,17 +265,6 @@ def check_weighted_cloning_loss(student: Callable) -> Verdict:
 
 
 # ------------------------------------------------------------ chapter 5: DAgger
-
-def check_disagreement_over_time(student: Callable) -> Verdict:
-    """Exercise: per-step disagreement among the episodes still running."""
-    from .imitation import disagreement_over_time
-
-    expert = [np.array([0, 1, 2, 2]), np.array([3, 3]), np.array([2, 2, 2, 0, 1, 1])]
-    learner = [np.array([0, 2, 2, 1]), np.array([3, 0]), np.array([1, 2, 2, 0, 1, 3])]
-    cases = [((expert, learner), disagreement_over_time(expert, learner)),
-             ((expert[:1], learner[:1]), disagreement_over_time(expert[:1], learner[:1]))]
-    return run_check("disagreement over time", student, cases)
-
 
 def reference_masked_disagreement(expert_actions, student_actions, min_running):
     """Per step: the share of running episodes whose two actions differ, NaN where fewer

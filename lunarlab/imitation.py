@@ -22,6 +22,7 @@ seeds only: demonstrations from ``seed_offset`` up, DAgger's rollouts after them
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Sequence
 
 import numpy as np
@@ -183,7 +184,9 @@ def fit(student: PolicyNet, data: Demonstrations, config: ImitationConfig,
     return losses
 
 
-def _new_student(config: ImitationConfig) -> tuple[PolicyNet, torch.Generator]:
+def new_student(config: ImitationConfig) -> tuple[PolicyNet, torch.Generator]:
+    """A freshly initialised student and the generator that orders its minibatches,
+    both seeded from ``config.seed``."""
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
     return PolicyNet(config.hidden), generator
@@ -193,17 +196,19 @@ def behavioral_cloning(expert: Agent, config: ImitationConfig = ImitationConfig(
     """Clone ``expert`` from ``config.demo_episodes`` demonstrations.
 
     Returns an artifact: the student's state dict and a history with the loss
-    per epoch, the action-matching accuracy on held-out expert states, and the
-    dataset size.
+    per epoch, the action-matching accuracy on held-out expert states, the
+    dataset size and the training's wall-clock seconds.
     """
+    start = time.perf_counter()
     holdout = demonstrations(expert, config.seeds("holdout"))
     data = demonstrations(expert, config.seeds("demo"))
-    student, generator = _new_student(config)
+    student, generator = new_student(config)
     losses = fit(student, data, config, generator, config.updates)
     return {"state_dict": student.state_dict(),
             "history": {"loss": losses, "accuracy": accuracy(student, holdout),
                         "states": len(data), "labelled_episodes": config.demo_episodes,
-                        "demo_return_mean": float(data.returns.mean())}}
+                        "demo_return_mean": float(data.returns.mean()),
+                        "wall_seconds": time.perf_counter() - start}}
 
 
 def dagger(expert: Agent, config: ImitationConfig = ImitationConfig()) -> dict:
@@ -221,12 +226,14 @@ def dagger(expert: Agent, config: ImitationConfig = ImitationConfig()) -> dict:
     evaluation seeds), the data set size, and the median :func:`score_gap` of
     the states labelled that round (round 0: the demonstrations); per rollout
     round the share of visited states where the student's own choice differs
-    from the expert's, and the mean return of those (noisy) rollouts.
+    from the expert's, and the mean return of those (noisy) rollouts; and the
+    training's wall-clock seconds.
     """
+    start = time.perf_counter()
     holdout = demonstrations(expert, config.seeds("holdout"))
     data = demonstrations(expert, config.seeds("demo"))
     rollout_seeds = config.seeds("dagger")
-    student, generator = _new_student(config)
+    student, generator = new_student(config)
     noise = np.random.default_rng(config.seed)
     history = {"loss": [], "accuracy": [], "validation": [], "disagreement": [], "rollout_return": [],
                "states": [], "median_gap": [float(np.median(score_gap(data.scores)))]}
@@ -248,9 +255,10 @@ def dagger(expert: Agent, config: ImitationConfig = ImitationConfig()) -> dict:
         history["rollout_return"].append(float(new.returns.mean()))
         history["median_gap"].append(float(np.median(score_gap(new.scores))))
         data = data + new                                        # aggregate
-        student, generator = _new_student(config)                # refit
+        student, generator = new_student(config)                # refit
         record(fit(student, data, config, generator, config.updates))
     history["labelled_episodes"] = config.demo_episodes + config.dagger_iterations * config.dagger_episodes
+    history["wall_seconds"] = time.perf_counter() - start
     return {"state_dict": student.state_dict(), "history": history}
 
 

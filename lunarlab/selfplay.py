@@ -598,4 +598,5 @@ def course_agent(name: str, progress: bool = True) -> dict:
     agent, history, _ = load_selfplay(start, expert, SelfPlayConfig(), progress=progress)
     return {"policy": agent, "fingerprint": fingerprint(agent),
             "cost": {"env_steps": int(history["env_steps"]), "expert_labels": int(history["demo_states"]),
-                     "simulated_steps": 0, "minutes": float(history["wall_seconds"]) / 60}}
+                     "simulated_steps": 0, "minutes": float(history["wall_seconds"]) / 60,
+                     "upstream": ["dagger", "expert"]}}

@@ -103,10 +103,6 @@ def test_training_cost_rejects_unknown_fields():
     assert agents.TrainingCost.from_mapping({"upstream": ["expert"]}).upstream == ("expert",)
 
 
-def test_student_minutes_come_from_the_history_when_it_has_them():
-    assert agents._training_minutes("BC", None, None, {"wall_seconds": 90.0}) == pytest.approx(1.5)
-
-
 def test_seeds_for_respects_max_seeds():
     spec = agents.AGENTS["heuristic"]
     capped = agents.LoadedAgent(spec, heuristic_policy, "x", agents.TrainingCost(), max_seeds=2)

@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from lunarlab.dqn import DQNConfig, double_dqn_target, load_expert, load_state, make_q_net, train_dqn
-from lunarlab.exercises import ExerciseFailed, check_double_dqn_target
 from lunarlab.nets import PolicyNet
 
 TINY = dict(total_steps=3_000, n_envs=4, learning_starts=1_000, buffer_size=5_000, batch_size=32,
@@ -67,37 +66,6 @@ def test_double_dqn_target_hand_computed():
     assert torch.allclose(y2, torch.tensor([3.0, 2.5, -100.0]))
     y3 = double_dqn_target(rewards.numpy(), q_online.numpy(), q_target.numpy(), dones.numpy(), 0.5)
     assert np.allclose(y3, y.numpy())
-
-
-def test_exercise_check_accepts_reference():
-    assert check_double_dqn_target(double_dqn_target)
-
-
-def test_exercise_check_not_attempted():
-    def stub(*args):
-        raise NotImplementedError("your code here")
-
-    verdict = check_double_dqn_target(stub)
-    assert not verdict and "not attempted" in repr(verdict)
-
-
-def vanilla_dqn_target(rewards, next_q_online, next_q_target, dones, gamma):
-    return rewards + gamma * (1 - dones) * next_q_target.max(dim=1).values
-
-
-def bootstraps_through_terminals(rewards, next_q_online, next_q_target, dones, gamma):
-    best = next_q_online.argmax(dim=1, keepdim=True)
-    return rewards + gamma * next_q_target.gather(1, best).squeeze(1)
-
-
-def online_net_only(rewards, next_q_online, next_q_target, dones, gamma):
-    return rewards + gamma * (1 - dones) * next_q_online.max(dim=1).values
-
-
-@pytest.mark.parametrize("wrong", [vanilla_dqn_target, bootstraps_through_terminals, online_net_only])
-def test_exercise_check_rejects_wrong_answers(wrong):
-    with pytest.raises(ExerciseFailed):
-        check_double_dqn_target(wrong)
 
 
 # ---------------------------------------------------------------- training

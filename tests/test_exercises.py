@@ -28,21 +28,6 @@ def test_discounted_return_check():
         assert "input" in message and "expected" in message and "actual" in message, name
 
 
-def test_aggregate_check():
-    from lunarlab.road import aggregate
-
-    assert exercises.check_aggregate(aggregate)
-    assert not exercises.check_aggregate(stub)
-    wrong = {
-        "learner's own moves": lambda S, a, Sn, an, lab: (np.vstack([S, Sn]), np.concatenate([a, an])),
-        "forgets old data": lambda S, a, Sn, an, lab: (Sn, lab(Sn)),
-        "returns nothing": lambda S, a, Sn, an, lab: None,
-    }
-    for name, fn in wrong.items():
-        with pytest.raises(ExerciseFailed, match="expected"):
-            exercises.check_aggregate(fn)
-
-
 def test_cloning_loss_check():
     import torch
     import torch.nn.functional as F
@@ -58,27 +43,6 @@ def test_cloning_loss_check():
     for name, fn in wrong.items():
         with pytest.raises(ExerciseFailed, match="expected"):
             exercises.check_cloning_loss(fn)
-
-
-def test_disagreement_over_time_check():
-    from lunarlab.imitation import disagreement_over_time
-
-    assert exercises.check_disagreement_over_time(disagreement_over_time)
-    assert not exercises.check_disagreement_over_time(stub)
-
-    def over_all_episodes(expert, student):
-        horizon = max(len(s) for s in student)
-        differ = np.zeros(horizon)
-        for e, s in zip(expert, student):
-            differ[:len(s)] += np.asarray(e) != np.asarray(s)
-        return differ / len(student)
-
-    def agreement_instead(expert, student):
-        return 1 - disagreement_over_time(expert, student)
-
-    for fn in (over_all_episodes, agreement_instead):
-        with pytest.raises(ExerciseFailed, match="expected"):
-            exercises.check_disagreement_over_time(fn)
 
 
 def test_noise_matched_check():

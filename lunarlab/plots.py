@@ -461,6 +461,25 @@ def suite_results(results: Mapping[str, Mapping[str, object]]) -> plt.Figure:
     return fig
 
 
+def gate_margins(diffs: Mapping[str, np.ndarray], near: float = 5.0, span: float = 20.0) -> plt.Figure:
+    """Per kind of condition, the histogram of paired differences (candidate minus champion)
+    on the gate's seeds, clipped to +-``span``; the band of near-ties shaded."""
+    fig, axes = plt.subplots(1, len(diffs), figsize=(2.6 * len(diffs), 3.2), sharey=True)
+    bins = np.arange(-span, span + 1, 1.0)
+    for ax, (kind, d) in zip(np.atleast_1d(axes), diffs.items()):
+        d = np.asarray(d, dtype=float)
+        ax.axvspan(-near, near, color="#dddddd", zorder=0)
+        ax.hist(np.clip(d, -span, span), bins=bins, color=color("self-play"))
+        ax.axvline(0, color=NEUTRAL, lw=0.8)
+        ax.set_title(f"{kind}: won {100 * np.mean(d > 0):.0f}%", fontsize=11)
+        ax.set_xlabel("candidate - champion")
+    np.atleast_1d(axes)[0].set_ylabel("paired seeds")
+    fig.suptitle(f"Gate episodes, paired: candidate minus champion (within {near:g} points shaded)",
+                 fontweight="bold")
+    fig.tight_layout()
+    return fig
+
+
 # ------------------------------------------------------------ chapter 8: every agent side by side
 
 def agent_bars(results: Sequence, report: Mapping[str, tuple[float, float]] | None = None) -> plt.Figure:

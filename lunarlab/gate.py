@@ -1,0 +1,119 @@
+"""Chapter 6's gate, measured: why "beats the champion on 55% of paired seeds" accepts nothing.
+
+The gate of :mod:`lunarlab.selfplay` flies the candidate and the champion on
+the same development seeds under the same conditions and counts the seeds the
+candidate wins (a strictly higher return). :func:`gate_returns` flies a
+champion and its candidates on the gate's seeds once per kind of training
+condition (nominal, wind, gravity, push, each drawn from the training
+distribution), cached by the networks' fingerprints; :func:`gate_diagnosis`
+tabulates, per candidate and per kind, the paired wins and losses, the exact
+ties and the near-ties, and the few seeds where one of the two crashed and
+the other landed (a difference of more than ``big`` points).
+
+:func:`scored` runs the evaluation protocol of :mod:`lunarlab.agents` (cached
+on disk, keyed by fingerprint, seeds and condition) for any network, so a
+rebuilt chapter does not fly its evaluations again.
+
+Kept apart from :mod:`lunarlab.selfplay` on purpose: the trained agents'
+cache key holds that module's source, and none of this changes how they train.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+from torch import nn
+
+from .envs import ROBUSTNESS_SUITE, Perturbation
+from .evaluate import EvalResult
+from .selfplay import CONDITION_KINDS, GATE_SEEDS, draw_condition, play
+
+NEAR_TIE = 5.0    # points: two landings this close differ by a little fuel or a shifted touchdown
+BIG = 50.0        # points: one landed where the other crashed or hovered
+
+
+def gate_conditions(kind: str, n: int = len(GATE_SEEDS)) -> list[Perturbation]:
+    """``n`` conditions of ``kind`` from the training distribution, the same every call."""
+    rng = np.random.default_rng(12345 + CONDITION_KINDS.index(kind))
+    return [draw_condition(kind, rng) for _ in range(n)]
+
+
+def gate_returns(champion: nn.Module, candidates: Sequence[nn.Module],
+                 seeds: Sequence[int] = GATE_SEEDS) -> dict[str, np.ndarray]:
+    """Per kind of condition, an array (1 + candidates) x seeds of greedy returns,
+    the champion's first; cached by fingerprints and seeds."""
+    import lunarlab.gate as this_module
+    from . import selfplay
+    from .artifacts import cached, fingerprint
+
+    nets = [champion, *candidates]
+    seeds = [int(s) for s in seeds]
+
+    def build(_):
+        return {kind: np.stack([play(net, seeds, gate_conditions(kind, len(seeds))) for net in nets]).tolist()
+                for kind in CONDITION_KINDS}
+
+    key = {"nets": [fingerprint(n) for n in nets], "seeds": seeds}
+    stored = cached("gate-returns", key, build, code=[this_module, selfplay])
+    return {kind: np.asarray(stored[kind], dtype=np.float64) for kind in CONDITION_KINDS}
+
+
+def win_shares(diff: np.ndarray, near: float = NEAR_TIE) -> dict[str, float]:
+    """Shares of paired seeds for one candidate (``diff``: its return minus the champion's)."""
+    diff = np.asarray(diff, dtype=np.float64)
+    return {"won": float(np.mean(diff > 0)), "lost": float(np.mean(diff < 0)),
+            "exact ties": float(np.mean(diff == 0)), f"within {near:g}": float(np.mean(np.abs(diff) < near)),
+            f"won by > {near:g}": float(np.mean(diff > near)), f"lost by > {near:g}": float(np.mean(diff < -near))}
+
+
+def gate_diagnosis(returns: Mapping[str, np.ndarray], names: Sequence[str] | None = None,
+                   near: float = NEAR_TIE, big: float = BIG) -> pd.DataFrame:
+    """One row per (candidate, kind), plus "all kinds": win/loss/tie shares, the median and
+    mean paired difference, and how many seeds each side won by more than ``big``."""
+    n_cand = next(iter(returns.values())).shape[0] - 1
+    names = list(names) if names is not None else [f"gen {i}" for i in range(1, n_cand + 1)]
+    if len(names) != n_cand:
+        raise ValueError(f"{n_cand} candidates but {len(names)} names")
+    rows = []
+    for c, name in enumerate(names, start=1):
+        diffs = {kind: r[c] - r[0] for kind, r in returns.items()}
+        diffs["all kinds"] = np.concatenate(list(diffs.values()))
+        for kind, d in diffs.items():
+            rows.append({"candidate": name, "kind": kind, **win_shares(d, near),
+                         "median diff": float(np.median(d)), "mean diff": float(np.mean(d)),
+                         f"won by > {big:g}": int(np.sum(d > big)), f"lost by > {big:g}": int(np.sum(d < -big))})
+    return pd.DataFrame(rows).set_index(["candidate", "kind"])
+
+
+def pooled_diffs(returns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per kind, every candidate's paired differences to the champion, pooled."""
+    return {kind: (r[1:] - r[0]).ravel() for kind, r in returns.items()}
+
+
+# ------------------------------------------------------------ cached evaluations
+
+def scored(policy: nn.Module, name: str, label: str, seeds: Sequence[int],
+           suite: Mapping[str, Perturbation] = ROBUSTNESS_SUITE) -> tuple[dict[str, EvalResult], EvalResult]:
+    """``policy`` under every condition of ``suite`` and under nominal physics on ``seeds``,
+    through the cached evaluation protocol of :mod:`lunarlab.agents` (named ``name``,
+    labelled ``label`` in tables). Registered names share their cache with chapter 8."""
+    from . import agents
+    from .artifacts import fingerprint
+
+    try:
+        spec = agents.spec(name)
+    except ValueError:
+        spec = agents.AgentSpec(name, label, "06-self-play", "a self-play variant")
+    loaded = agents.LoadedAgent(spec=spec, policy=policy, fingerprint=fingerprint(policy),
+                                cost=agents.TrainingCost())
+    results = {cond: agents.evaluate_agent(loaded, seeds, p) for cond, p in suite.items()}
+    results = {c: _relabel(r, label) for c, r in results.items()}
+    return results, _relabel(agents.evaluate_agent(loaded, seeds, None), label)
+
+
+def _relabel(result: EvalResult, label: str) -> EvalResult:
+    import dataclasses
+
+    return result if result.name == label else dataclasses.replace(result, name=label)

@@ -1,0 +1,67 @@
+import numpy as np
+import pytest
+import torch
+
+from lunarlab import gate, selfplay
+from lunarlab.nets import PolicyNet
+
+
+def nets(n, seed=0):
+    torch.manual_seed(seed)
+    return [PolicyNet().eval() for _ in range(n)]
+
+
+def test_win_shares_counts_wins_losses_and_near_ties():
+    s = gate.win_shares(np.array([0.0, 1.0, -1.0, -2.0, 30.0, -40.0, 4.9, -6.0]), near=5.0)
+    assert s["won"] == 3 / 8 and s["lost"] == 4 / 8 and s["exact ties"] == 1 / 8
+    assert s["within 5"] == 5 / 8
+    assert s["won by > 5"] == 1 / 8 and s["lost by > 5"] == 2 / 8
+
+
+def test_gate_conditions_are_fixed_and_drawn_from_the_training_distribution():
+    for kind in selfplay.CONDITION_KINDS:
+        a, b = gate.gate_conditions(kind, 7), gate.gate_conditions(kind, 7)
+        assert a == b and len(a) == 7
+        assert all(selfplay.in_training_distribution(p) for p in a)
+    assert gate.gate_conditions("wind", 3) != gate.gate_conditions("push", 3)
+
+
+def test_gate_diagnosis_reads_the_champion_first():
+    returns = {kind: np.array([[10.0, 20.0, 30.0], [11.0, 19.0, 130.0]]) for kind in selfplay.CONDITION_KINDS}
+    table = gate.gate_diagnosis(returns, ["cand"], near=5.0, big=50.0)
+    assert list(table.index.get_level_values("kind")) == [*selfplay.CONDITION_KINDS, "all kinds"]
+    row = table.loc[("cand", "nominal")]
+    assert row["won"] == pytest.approx(2 / 3) and row["lost"] == pytest.approx(1 / 3)
+    assert row["within 5"] == pytest.approx(2 / 3) and row["won by > 50"] == 1 and row["lost by > 50"] == 0
+    assert row["median diff"] == pytest.approx(1.0) and row["mean diff"] == pytest.approx(100 / 3)
+    assert table.loc[("cand", "all kinds"), "won by > 50"] == 4
+    with pytest.raises(ValueError, match="names"):
+        gate.gate_diagnosis(returns, ["a", "b"])
+    pooled = gate.pooled_diffs(returns)
+    assert np.allclose(pooled["wind"], [1.0, -1.0, 100.0])
+
+
+def test_gate_returns_fly_the_same_episodes_and_are_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path))
+    champion, cand = nets(2)
+    seeds = selfplay.GATE_SEEDS[:3]
+    r = gate.gate_returns(champion, [champion, cand], seeds)
+    for kind in selfplay.CONDITION_KINDS:
+        assert r[kind].shape == (3, 3)
+        assert np.array_equal(r[kind][0], r[kind][1])   # the same net on the same episodes: exact ties
+    assert len(list(tmp_path.glob("gate-returns-*.pt"))) == 1
+    again = gate.gate_returns(champion, [champion, cand], seeds)
+    assert all(np.array_equal(r[k], again[k]) for k in r)
+
+
+def test_scored_labels_results_and_caches_them(tmp_path, monkeypatch):
+    monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path))
+    (net,) = nets(1, seed=3)
+    suite = {"gravity -7": selfplay.Perturbation(gravity=-7.0)}
+    seeds = selfplay.DEV_SEEDS[:2]
+    results, nominal = gate.scored(net, "tiny-variant", "tiny", seeds, suite)
+    assert list(results) == ["gravity -7"] and results["gravity -7"].name == "tiny" and nominal.name == "tiny"
+    assert results["gravity -7"].n == 2 and nominal.n == 2
+    assert len(list(tmp_path.glob("eval-tiny-variant-*.pt"))) == 2
+    again, _ = gate.scored(net, "tiny-variant", "tiny", seeds, suite)
+    assert np.array_equal(again["gravity -7"].returns, results["gravity -7"].returns)

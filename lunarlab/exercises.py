@@ -397,3 +397,38 @@ def check_visit_target(student: Callable) -> Verdict:
         v = np.array(visits, dtype=float)
         cases.append(((v.copy(), t), visit_targets(v, t)))
     return run_check("visit counts to a target", student, cases, atol=1e-6)
+
+
+def _backed_up(fn: Callable, actions: Sequence[int], rewards: Sequence[float], leaf_return: float,
+               gamma: float) -> np.ndarray:
+    """Build a path of nodes that already hold some visits, call ``fn(path, rewards,
+    leaf_return, gamma)`` and return every node's (N, W) after it, one row per node."""
+    from .mcts import Node
+
+    path = []
+    for depth, a in enumerate(actions):
+        node = Node(np.full(4, 0.25))
+        node.N = np.array([2.0, 1.0, 3.0, 1.0]) + depth
+        node.W = np.array([1.0, -2.0, 4.5, 0.5]) * (depth + 1)
+        path.append((node, int(a)))
+    fn(path, list(rewards), float(leaf_return), float(gamma))
+    return np.stack([np.concatenate([node.N, node.W]) for node, _ in path])
+
+
+def check_backup(student: Callable) -> Verdict:
+    """Exercise: back up one simulation along its path of (node, action) edges, in place:
+    from the leaf up ``G <- r + gamma * G`` (G starts at the leaf's return), then at
+    that edge ``N += 1`` and ``W += G``."""
+    from .mcts import MinMax, backup
+
+    def reference(path, rewards, leaf_return, gamma):
+        backup(path, rewards, leaf_return, MinMax(), gamma)
+
+    cases = []
+    for actions, rewards, leaf, gamma in (([2, 0, 3], [1.0, -2.0, 0.5], 10.0, 0.9),
+                                          ([1], [3.0], -4.0, 0.5),
+                                          ([0, 2, 2, 1], [0.0, 1.0, 0.0, -1.0], 6.0, 0.8),
+                                          ([3, 3], [-1.0, 2.0], 0.0, 1.0)):
+        cases.append(((actions, rewards, leaf, gamma), _backed_up(reference, actions, rewards, leaf, gamma)))
+    return run_check("backup along a path", lambda a, r, g, gamma: _backed_up(student, a, r, g, gamma),
+                     cases, atol=1e-6)

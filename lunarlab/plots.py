@@ -719,3 +719,62 @@ def pipeline(missing: Sequence[str] = ()) -> plt.Figure:
     ax.set_title("Who learns from whom, and from what (chapter 8 scores all of them the same way)")
     fig.tight_layout()
     return fig
+
+
+# ------------------------------------------------------------ chapter 7: MCTS
+
+def snapshot_fidelity(curves: Mapping[str, tuple[np.ndarray, np.ndarray]], first_contact: int | None,
+                      floor: float = 1e-8, title: str = "How faithful is a copy of the world?") -> plt.Figure:
+    """Observation error against step, log scale, one line per way of copying the world.
+
+    ``curves`` maps a label to ``(steps, errors)``; errors of exactly zero (a bit-exact
+    replay) are drawn at ``floor``. The real run's first leg contact is marked.
+    """
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    colors = sns.color_palette("deep", len(curves))
+    for (label, (steps, err)), c in zip(curves.items(), colors):
+        ax.plot(np.asarray(steps), np.maximum(np.asarray(err, dtype=float), floor), lw=1.8, color=c, label=label)
+    if first_contact is not None:
+        ax.axvline(first_contact, color=NEUTRAL, ls="--", lw=1)
+        ax.annotate("first leg contact", (first_contact, 1.0), xytext=(-6, 0), textcoords="offset points",
+                    ha="right", va="top", fontsize=9, color=NEUTRAL)
+    ax.axhline(floor, color="#999999", lw=0.8, ls=":")
+    ax.set_yscale("log")
+    ax.set_ylim(floor / 3, 30)
+    ax.set_xlabel("step of the real episode")
+    ax.set_ylabel(f"max |observation error| (0 drawn at {floor:g})")
+    ax.set_title(title)
+    ax.legend(fontsize=9, loc="center left")
+    fig.tight_layout()
+    return fig
+
+
+def root_decision(visits: Sequence[float], priors: Sequence[float], values: Sequence[float],
+                  action_names: Sequence[str], title: str = "One decision, opened up") -> plt.Figure:
+    """Per action at the root of one search: visit counts, prior probabilities and mean
+    simulated returns (q; unvisited actions left blank), side by side. The action
+    taken (most visits) is drawn in the MCTS colour, the others in grey."""
+    visits, priors, values = (np.asarray(x, dtype=float) for x in (visits, priors, values))
+    chosen = int(np.argmax(visits))
+    colors = [color("MCTS") if i == chosen else "#b0b0b0" for i in range(len(action_names))]
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.8))
+    y = np.arange(len(action_names))
+    for ax, data, label in zip(axes, (visits, priors, values),
+                               ("visits N(s, a)", "prior P(s, a) (softened)", "mean return Q(s, a)")):
+        shown = np.nan_to_num(data, nan=0.0)
+        ax.barh(y, shown, color=colors)
+        for i, v in enumerate(data):
+            text = "not tried" if np.isnan(v) else (f"{v:.0f}" if label.startswith("visits") else f"{v:.2f}"
+                                                    if label.startswith("prior") else f"{v:.1f}")
+            ax.annotate(text, (shown[i], i), xytext=(3 if shown[i] >= 0 else -5, 0), textcoords="offset points",
+                        ha="left" if shown[i] >= 0 else "right", va="center", fontsize=9)
+        ax.axvline(0, color=NEUTRAL, lw=0.8)
+        ax.set_title(label, fontsize=11)
+        ax.set_yticks(y, action_names if ax is axes[0] else [""] * len(y))
+        ax.invert_yaxis()
+        lo, hi = min(0.0, np.nanmin(shown)), max(0.0, np.nanmax(shown))
+        pad = 0.35 * (hi - lo if hi > lo else 1.0)
+        ax.set_xlim(lo - (pad if lo < 0 else 0), hi + pad)
+    fig.suptitle(title, fontweight="bold")
+    fig.tight_layout()
+    return fig

@@ -3,6 +3,7 @@
     OMP_NUM_THREADS=1 python benchmarks/selfplay.py                         # training seeds 0 1 2
     OMP_NUM_THREADS=1 python benchmarks/selfplay.py --seeds 0 --ablations   # + every ablation row, seed 0
     OMP_NUM_THREADS=1 python benchmarks/selfplay.py --seeds 0 --ablations "kl and gate" "td loss"
+    OMP_NUM_THREADS=1 python benchmarks/selfplay.py --seeds 0 --base no-gate --ablations   # rows without the gate
 
 Every agent starts from chapter 5's DAgger student and is scored on development
 seeds (``DEV_SEEDS``, 100 by default) under every condition of the robustness
@@ -10,7 +11,8 @@ suite and under nominal physics, with the evaluation seeds locked. Per row:
 the suite's mean paired difference to the start and to the expert (with the
 bootstrap 95% CI), failures (crashed + hovered) summed over the suite, the
 nominal difference to the start and the nominal failures, the training
-minutes, and whether the issue's bar holds:
+minutes, how many candidates the gate accepted (and each one's share of gate
+seeds won), and whether the issue's bar holds:
 
 * suite: >= +20 against both the start and the expert with the CI above 0,
   and at most half the expert's failures;
@@ -33,8 +35,9 @@ from lunarlab.selfplay import ABLATIONS, SelfPlayConfig, load_selfplay
 DAGGER = ImitationConfig(demo_episodes=20, dagger_iterations=5, dagger_episodes=10)
 
 
-def bar_row(name: str, agent, refs: dict, seeds, minutes: float) -> dict:
+def bar_row(name: str, agent, refs: dict, seeds, history: dict) -> dict:
     """Score ``agent`` and compare it with the start and the expert, seed by seed."""
+    minutes = history["wall_seconds"] / 60
     suite = evaluate_suite(agent, name, seeds)
     nominal = evaluate(agent, name, seeds)
     vs_start, vs_expert = compare(suite, refs["start suite"]), compare(suite, refs["expert suite"])
@@ -50,7 +53,9 @@ def bar_row(name: str, agent, refs: dict, seeds, minutes: float) -> dict:
             "expert suite failures": expert_fails, "nominal vs start": round(nominal_vs_start.mean, 1),
             "nominal failures": nominal.failures, "start nominal failures": refs["start nominal"].failures,
             "suite mean": round(sum(r.mean for r in suite.values()) / len(suite), 1),
-            "minutes": round(minutes, 2), "suite bar": suite_ok, "nominal bar": nominal_ok}
+            "minutes": round(minutes, 2), "accepted": int(sum(history["accepted"][1:])),
+            "gate shares": [round(x, 2) for x in history["gate_share"][1:]],
+            "suite bar": suite_ok, "nominal bar": nominal_ok}
 
 
 def main() -> None:
@@ -59,6 +64,9 @@ def main() -> None:
     parser.add_argument("--ablations", nargs="*", default=None,
                         help=f"components to switch off, one row each (none given: all of {list(ABLATIONS)})")
     parser.add_argument("--episodes", type=int, default=100, help="development seeds per condition")
+    parser.add_argument("--base", choices=("issue", "no-gate"), default="issue",
+                        help="the recipe the rows start from: the issue's (gated), or the same without the gate "
+                             "(with the gate on, a row whose candidates are all refused is the start again)")
     args = parser.parse_args()
     with eval_seeds_locked():
         run(args)
@@ -75,18 +83,19 @@ def run(args) -> None:
         print(json.dumps({"agent": name, "suite mean": round(sum(r.mean for r in suite.values()) / len(suite), 1),
                           "suite failures": sum(r.failures for r in suite.values()),
                           "per condition": {c: round(r.mean, 1) for c, r in suite.items()}}), flush=True)
-    base = SelfPlayConfig()
+    base = SelfPlayConfig() if args.base == "issue" else SelfPlayConfig().without("gate")
+    label = "self-play" if args.base == "issue" else "self-play without gate"
     for seed in args.seeds:
         cfg = dataclasses.replace(base, seed=seed)
         agent, history, _ = load_selfplay(start, expert, cfg, progress=True)
-        print(json.dumps(bar_row(f"self-play seed {seed}", agent, refs, seeds, history["wall_seconds"] / 60)),
+        print(json.dumps(bar_row(f"{label} seed {seed}", agent, refs, seeds, history)),
               flush=True)
     if args.ablations is not None:
         for component in args.ablations or list(ABLATIONS):
             cfg = dataclasses.replace(base.without(component), seed=args.seeds[0])
             agent, history, _ = load_selfplay(start, expert, cfg, progress=True)
-            print(json.dumps(bar_row(f"no {component} (seed {args.seeds[0]})", agent, refs, seeds,
-                                     history["wall_seconds"] / 60)), flush=True)
+            print(json.dumps(bar_row(f"{label}, no {component} (seed {args.seeds[0]})", agent, refs, seeds,
+                                     history)), flush=True)
 
 
 if __name__ == "__main__":

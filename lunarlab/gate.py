@@ -87,6 +87,25 @@ def gate_diagnosis(returns: Mapping[str, np.ndarray], names: Sequence[str] | Non
     return pd.DataFrame(rows).set_index(["candidate", "kind"])
 
 
+def other_definitions(returns: Mapping[str, np.ndarray], margins: Sequence[float] = (0.0, 2.0, 5.0, 10.0),
+                      names: Sequence[str] | None = None) -> pd.DataFrame:
+    """Other readings of "a win" on a paired seed, for each ``margin``: a pair within the
+    margin is a tie. Per candidate (all kinds pooled): the share of seeds decided, the
+    score with a tie worth half a win (chess scoring), and the share of decided seeds won."""
+    n_cand = next(iter(returns.values())).shape[0] - 1
+    names = list(names) if names is not None else [f"gen {i}" for i in range(1, n_cand + 1)]
+    rows = []
+    for c, name in enumerate(names, start=1):
+        d = np.concatenate([r[c] - r[0] for r in returns.values()])
+        for m in margins:
+            won, lost = np.mean(d > m), np.mean(d < -m)
+            rows.append({"candidate": name, "tie margin": m, "decided": float(won + lost),
+                         "won + half the ties": float(won + (1 - won - lost) / 2),
+                         "won of decided": float(won / (won + lost)) if won + lost else float("nan"),
+                         "decided seeds": int(np.sum(np.abs(d) > m))})
+    return pd.DataFrame(rows).set_index(["candidate", "tie margin"])
+
+
 def pooled_diffs(returns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Per kind, every candidate's paired differences to the champion, pooled."""
     return {kind: (r[1:] - r[0]).ravel() for kind, r in returns.items()}

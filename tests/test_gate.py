@@ -65,3 +65,12 @@ def test_scored_labels_results_and_caches_them(tmp_path, monkeypatch):
     assert len(list(tmp_path.glob("eval-tiny-variant-*.pt"))) == 2
     again, _ = gate.scored(net, "tiny-variant", "tiny", seeds, suite)
     assert np.array_equal(again["gravity -7"].returns, results["gravity -7"].returns)
+
+
+def test_other_definitions_treat_pairs_within_the_margin_as_ties():
+    returns = {"nominal": np.array([[0.0, 0.0, 0.0, 0.0], [1.0, -1.0, -3.0, 20.0]])}
+    t = gate.other_definitions(returns, margins=(0.0, 2.0), names=["c"])
+    assert t.loc[("c", 0.0), "decided"] == 1.0 and t.loc[("c", 0.0), "won of decided"] == 0.5
+    row = t.loc[("c", 2.0)]
+    assert row["decided"] == 0.5 and row["decided seeds"] == 2
+    assert row["won + half the ties"] == pytest.approx(0.25 + 0.25) and row["won of decided"] == 0.5

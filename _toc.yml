@@ -13,6 +13,7 @@ parts:
   - caption: Beyond imitation
     chapters:
       - file: book/06-self-play
+      - file: book/07-mcts
   - caption: Side by side
     chapters:
       - file: book/08-comparison

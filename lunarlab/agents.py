@@ -26,13 +26,14 @@ the entry (``selfplay``: ``lunarlab.selfplay``; ``mcts-dagger`` and
                 "fingerprint": "...",           # changes whenever the agent changes
                 "cost": {"env_steps": ..., "expert_labels": ..., "simulated_steps": ..., "minutes": ...},
                 "evaluate": fn,                 # optional: fn(seeds, perturbation) -> EvalResult
-                "max_seeds": 20,                # optional: at most this many seeds per condition
+                "max_seeds": 20,                # optional: at most this many seeds per condition, or
+                                                # {"nominal": 100, "perturbed": 20}
                 "history": {...}}               # optional: the training history
 
 ``evaluate`` is for agents that the plain rollout cannot fly (a planner needs
 the environment's state, not only the observation); ``max_seeds`` marks an
 agent too costly for every seed (the planner uses the first seeds of each
-list). The provider should not import this module: its source would enter the
+list; a mapping gives one cap for the nominal world and one for perturbed ones). The provider should not import this module: its source would enter the
 cache key of the provider's trained models.
 """
 
@@ -96,7 +97,7 @@ class LoadedAgent:
     fingerprint: str
     cost: TrainingCost
     evaluator: Callable[[Sequence[int], Perturbation], EvalResult] | None = None
-    max_seeds: int | None = None
+    max_seeds: int | Mapping[str, int] | None = None
     history: Mapping | None = dataclasses.field(default=None, repr=False)   # its training history
 
     @property
@@ -107,10 +108,14 @@ class LoadedAgent:
     def label(self) -> str:
         return self.spec.label
 
-    def seeds_for(self, seeds: Sequence[int]) -> tuple[int, ...]:
-        """The seeds this agent is scored on: all of ``seeds``, or the first ``max_seeds``."""
+    def seeds_for(self, seeds: Sequence[int], perturbation: Perturbation | Mapping | None = None) -> tuple[int, ...]:
+        """The seeds this agent is scored on in ``perturbation``: all of ``seeds``, or the
+        first ``max_seeds`` (its "nominal" or "perturbed" cap when it is a mapping)."""
         seeds = tuple(int(s) for s in seeds)
-        return seeds if self.max_seeds is None else seeds[:self.max_seeds]
+        cap = self.max_seeds
+        if isinstance(cap, Mapping):
+            cap = cap["nominal" if Perturbation.from_any(perturbation) == Perturbation() else "perturbed"]
+        return seeds if cap is None else seeds[:cap]
 
     def evaluate(self, seeds: Sequence[int] = EVAL_SEEDS, perturbation: Perturbation | Mapping | None = None,
                  cache: bool = True) -> EvalResult:
@@ -228,7 +233,7 @@ def evaluate_agent(agent: LoadedAgent, seeds: Sequence[int] = EVAL_SEEDS,
     from . import evaluate as evaluate_module
     from .artifacts import cached
 
-    seeds = agent.seeds_for(seeds)
+    seeds = agent.seeds_for(seeds, perturbation)
     condition = Perturbation.from_any(perturbation)
 
     def run(_=None) -> EvalResult:

@@ -37,6 +37,10 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
@@ -204,6 +208,7 @@ class PlannedEpisodes:
     priors: list[np.ndarray]      # per episode, (steps, 4) root priors (softened)
     values: list[np.ndarray]      # per episode, (steps, 4) root mean values (NaN: unvisited)
     simulations: int              # simulations run in all (for decisions per second)
+    simulated_steps: int = 0      # steps taken inside the planner's copies (tree paths and rollouts)
 
 
 class _Tree:
@@ -264,7 +269,7 @@ def plan_episodes(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSC
         visits.append(np.array(tr.trace["visits"]))
         priors.append(np.array(tr.trace["priors"]))
         values.append(np.array(tr.trace["values"]))
-    return PlannedEpisodes(episodes, visits, priors, values, total)
+    return PlannedEpisodes(episodes, visits, priors, values, total, sum(tr.sim.simulated for tr in trees))
 
 
 def _new_roots(live: list[_Tree], net, config: MCTSConfig) -> None:
@@ -344,6 +349,32 @@ def _act(tr: _Tree, config: MCTSConfig, max_steps: int) -> None:
     tr.root = root.children[a] if config.reuse else None     # None: a fresh root next step
 
 
+def _plan_chunk(job: tuple) -> PlannedEpisodes:
+    prior, seeds, config, perturbation, value = job
+    return plan_episodes(prior, seeds, config, perturbation, value=value)
+
+
+def plan_parallel(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSConfig(),
+                  perturbation: Perturbation | Mapping | None = None, value: Agent | None = None,
+                  workers: int | None = None) -> PlannedEpisodes:
+    """:func:`plan_episodes` with the seeds dealt over ``workers`` processes (default: one per
+    core this process may use, at most 2). Every tree draws from its own generators, so each
+    episode comes out the same however the seeds are split."""
+    seeds = [int(s) for s in seeds]
+    workers = min(len(os.sched_getaffinity(0)), 2) if workers is None else int(workers)
+    workers = max(1, min(workers, len(seeds) // 4))     # not worth a process for a few seeds
+    if workers == 1:
+        return plan_episodes(prior, seeds, config, perturbation, value=value)
+    check_seeds_allowed(seeds)
+    chunks = [seeds[i::workers] for i in range(workers)]
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+        parts = list(pool.map(_plan_chunk, [(prior, c, config, perturbation, value) for c in chunks]))
+    where = {s: (k, i) for k, c in enumerate(chunks) for i, s in enumerate(c)}
+    pick = lambda field: [getattr(parts[where[s][0]], field)[where[s][1]] for s in seeds]
+    return PlannedEpisodes(pick("episodes"), pick("visits"), pick("priors"), pick("values"),
+                           sum(p.simulations for p in parts), sum(p.simulated_steps for p in parts))
+
+
 def plan_step(prior: Agent, env, seed: int, obs: np.ndarray, config: MCTSConfig = MCTSConfig(),
               perturbation: Perturbation | Mapping | None = None, value: Agent | None = None) -> Node:
     """Plan one decision for ``env`` (a reset LunarLander of episode ``seed``, now at
@@ -361,6 +392,81 @@ def plan_step(prior: Agent, env, seed: int, obs: np.ndarray, config: MCTSConfig 
     return tree.root
 
 
+# ------------------------------------------------------------ the value head
+
+def returns_to_go(rewards: Sequence[float], gamma: float) -> np.ndarray:
+    """``G_t = r_t + gamma * G_{t+1}`` for every step of one episode (``G`` after its end: 0)."""
+    out, g = np.zeros(len(rewards)), 0.0
+    for t in range(len(rewards) - 1, -1, -1):
+        g = rewards[t] + gamma * g
+        out[t] = g
+    return out
+
+
+VALUE_SCALE = 100.0     # the value net learns returns / 100 (returns span about -300..300)
+
+
+def fit_value(obs: np.ndarray, targets: np.ndarray, steps: int = 3000, batch_size: int = 256,
+              lr: float = 1e-3, seed: int = 0, start: PolicyNet | None = None) -> PolicyNet:
+    """A value network (8 -> 128 -> 128 -> 1) regressed on ``targets`` (returns-to-go) by mean
+    squared error, from ``start``'s weights if given. Its output is in return units."""
+    x = torch.as_tensor(np.asarray(obs), dtype=torch.float32)
+    y = torch.as_tensor(np.asarray(targets), dtype=torch.float32)[:, None] / VALUE_SCALE
+    if len(x) != len(y) or len(x) == 0:
+        raise ValueError(f"need as many targets as observations (and some): {len(x)} vs {len(y)}")
+    generator = torch.Generator().manual_seed(seed)
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        net = PolicyNet(n_actions=1)
+    if start is not None:
+        net.load_state_dict(start.state_dict())
+        with torch.no_grad():       # back to the scaled units it trains in
+            net.body[-1].weight.div_(VALUE_SCALE)
+            net.body[-1].bias.div_(VALUE_SCALE)
+    optimizer = torch.optim.Adam(net.parameters(), lr=lr)
+    for _ in range(steps):
+        idx = torch.randint(len(x), (batch_size,), generator=generator)
+        loss = ((net(x[idx]) - y[idx]) ** 2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        net.body[-1].weight.mul_(VALUE_SCALE)
+        net.body[-1].bias.mul_(VALUE_SCALE)
+    return net.eval()
+
+
+def prior_value(prior: Agent, gamma: float = 0.99, episodes: int = 200,
+                seed_offset: int = 90_000) -> tuple[PolicyNet, dict]:
+    """The prior's own value, learned from its own flights: ``episodes`` greedy episodes of
+    ``prior`` on training seeds, their discounted returns-to-go, and :func:`fit_value`.
+    No expert is involved. Cached (key: the prior's weights, gamma, the seeds, the code).
+    Returns the value network and {"states", "r2", "mean_return", "seconds"}."""
+    import lunarlab.mcts as this_module
+    from .artifacts import cached, fingerprint
+    from .rollout import run_episodes
+
+    seeds = training_seeds(episodes, seed_offset)
+
+    def build(_):
+        start = time.perf_counter()
+        flown = run_episodes(prior, seeds)
+        obs = np.concatenate([e.observations[:-1] for e in flown])
+        g = np.concatenate([returns_to_go(e.rewards, gamma) for e in flown])
+        net = fit_value(obs, g)
+        with torch.no_grad():
+            pred = net(torch.as_tensor(obs))[:, 0].numpy()
+        r2 = 1.0 - float(np.mean((pred - g) ** 2) / np.var(g))
+        return {"state_dict": net.state_dict(), "states": len(obs), "r2": r2,
+                "mean_return": float(np.mean([e.ret for e in flown])), "seconds": time.perf_counter() - start}
+
+    key = {"prior": fingerprint(prior), "gamma": gamma, "seeds": [seeds[0], len(seeds)]}
+    art = cached("mcts-value", key, build, code=[this_module])
+    net = PolicyNet(n_actions=1)
+    net.load_state_dict(art["state_dict"])
+    return net.eval(), {k: art[k] for k in ("states", "r2", "mean_return", "seconds")}
+
+
 # ------------------------------------------------------------ the priors and cached planner evaluations
 
 WEAK_PRIOR_RANGE = (50.0, 150.0)
@@ -371,7 +477,7 @@ def weak_prior(expert: nn.Module, candidates: int = 10) -> tuple[PolicyNet, dict
     from ONE expert demonstration (chapter 4's recipe otherwise), the demonstration
     on training seed ``50_005 + k`` for k = 0, 1, 2, ...; the first clone whose
     mean return on the validation seeds lies in ``WEAK_PRIOR_RANGE`` is kept.
-    Returns the network and {"k", "validation_mean", "config"}."""
+    Returns the network and {"k", "validation_mean", "config", "tried", "demo_states"}."""
     from .evaluate import evaluate
     from .envs import VALIDATION_SEEDS
     from .imitation import ImitationConfig, train_student
@@ -379,11 +485,13 @@ def weak_prior(expert: nn.Module, candidates: int = 10) -> tuple[PolicyNet, dict
     tried = []
     for k in range(candidates):
         config = ImitationConfig(demo_episodes=1, dagger_iterations=0, seed_offset=50_000 + k)
-        student, _ = train_student("BC", expert, config)
+        student, history = train_student("BC", expert, config)
         score = evaluate(student, "weak prior", seeds=VALIDATION_SEEDS).mean
         tried.append(round(score, 1))
         if WEAK_PRIOR_RANGE[0] <= score <= WEAK_PRIOR_RANGE[1]:
-            return student, {"k": k, "validation_mean": score, "config": config, "tried": tried}
+            states = history["states"]
+            return student, {"k": k, "validation_mean": score, "config": config, "tried": tried,
+                             "demo_states": int(states[-1] if isinstance(states, (list, tuple)) else states)}
     raise RuntimeError(f"no one-demonstration clone among {candidates} scored in {WEAK_PRIOR_RANGE} "
                        f"on the validation seeds: {tried}")
 
@@ -394,8 +502,6 @@ def planner_result(prior: Agent, name: str, seeds: Sequence[int], config: MCTSCo
     through the artifact cache (the key: config, seeds, the networks' weights, this
     module's and the simulator's source). Also returns the planning record: root
     visits per step, and the wall time."""
-    import time
-
     import lunarlab.mcts as this_module
     import lunarlab.simulator as simulator_module
     from .artifacts import cached, fingerprint
@@ -410,20 +516,21 @@ def planner_result(prior: Agent, name: str, seeds: Sequence[int], config: MCTSCo
 
     def build(_):
         start = time.perf_counter()
-        out = plan_episodes(prior, seeds, config, perturbation, value=value)
+        out = plan_parallel(prior, seeds, config, perturbation, value=value)
         seconds = time.perf_counter() - start
         return {"episodes": [dict(seed=e.seed, observations=torch.from_numpy(e.observations),
                                   actions=torch.from_numpy(e.actions), rewards=torch.from_numpy(e.rewards),
                                   terminated=e.terminated, truncated=e.truncated) for e in out.episodes],
                 "visits": [torch.from_numpy(v) for v in out.visits], "seconds": seconds,
-                "simulations": out.simulations}
+                "simulations": out.simulations, "simulated_steps": out.simulated_steps}
 
     art = cached("mcts-eval", key, build, code=[this_module, simulator_module])
     episodes = [Episode(seed=e["seed"], observations=e["observations"].numpy(), actions=e["actions"].numpy(),
                         rewards=e["rewards"].numpy(), terminated=e["terminated"], truncated=e["truncated"])
                 for e in art["episodes"]]
     record = {"visits": [v.numpy() for v in art["visits"]], "seconds": art["seconds"],
-              "decisions": sum(len(e) for e in episodes), "simulations": art["simulations"]}
+              "decisions": sum(len(e) for e in episodes), "simulations": art["simulations"],
+              "simulated_steps": art["simulated_steps"]}
     return from_episodes(episodes, name, perturbation), record
 
 
@@ -435,7 +542,8 @@ class SelfPlayConfig:
     episodes: int = 8              # planned episodes per generation, on training seeds
     mcts: MCTSConfig = MCTSConfig(simulations=16, root_noise=0.25)
     target_temperature: float = 1.0  # training target = visits ** (1 / T), normalised
-    updates: int = 1500            # gradient steps per generation (warm start)
+    updates: int = 1500            # policy gradient steps per generation (warm start)
+    value_updates: int = 1500      # value gradient steps per generation (warm start), on planned returns
     batch_size: int = 128
     lr: float = 1e-3
     dev_episodes: int = 30         # development seeds that pick the best generation
@@ -445,7 +553,7 @@ class SelfPlayConfig:
     def __post_init__(self):
         if not 1 <= int(self.generations) <= 6:
             raise ValueError(f"generations must lie in 1..6, got {self.generations}")
-        for name in ("episodes", "updates", "batch_size", "dev_episodes"):
+        for name in ("episodes", "updates", "value_updates", "batch_size", "dev_episodes"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if not (self.target_temperature > 0 and self.lr > 0):
@@ -479,48 +587,62 @@ def distill(net: nn.Module, obs: np.ndarray, targets: np.ndarray, config: SelfPl
 
 
 def mcts_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(), progress: bool = True) -> dict:
-    """MCTS self-play, no expert labels: each generation (1) plans episodes with the
-    current network as prior, (2) adds (state, visit distribution) to the buffer,
-    (3) trains the network on the whole buffer by cross-entropy, (4) scores it
-    greedily on development seeds; the best generation (0 = the start) is kept."""
+    """MCTS self-play, no expert labels. The value starts as the prior's own
+    (:func:`prior_value`). Each generation (1) plans episodes with the current network
+    as prior and the current value at the leaves, (2) adds (state, visit distribution,
+    discounted return-to-go) to the buffer, (3) trains the network on the whole buffer
+    by cross-entropy and the value by squared error, (4) scores the network greedily on
+    development seeds; the best generation (0 = the start) is kept, with its value."""
     from .envs import dev_seeds
     from .evaluate import evaluate
 
+    began = time.perf_counter()
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
     net = copy.deepcopy(prior).eval()
+    value, value_info = (prior_value(prior, config.mcts.gamma) if config.mcts.leaf_value == "value"
+                         else (None, {"states": 0}))
     dev = dev_seeds(config.dev_episodes)
     start = evaluate(net, "generation 0", seeds=dev)
     history = {"dev_mean": [start.mean], "planned_mean": [], "planned_landed": [], "loss": [],
-               "states": [], "actions": []}
-    best, best_state = start.mean, copy.deepcopy(net.state_dict())
-    buffer_obs, buffer_targets = [], []
+               "states": [], "actions": [], "simulated_steps": 0}
+    best = (start.mean, copy.deepcopy(net.state_dict()), value and copy.deepcopy(value.state_dict()))
+    buffer_obs, buffer_targets, buffer_returns = [], [], []
     for g in progress_bar(range(config.generations), desc="self-play", disable=not progress):
         seeds = training_seeds(config.episodes, config.seed_offset + g * config.episodes)
         mcts = dataclasses.replace(config.mcts, seed=config.mcts.seed + g)
-        planned = plan_episodes(net, seeds, mcts)                                # 1. plan
-        for e, v in zip(planned.episodes, planned.visits):                       # 2. store
+        planned = plan_parallel(net, seeds, mcts, value=value)                  # 1. plan
+        for e, v in zip(planned.episodes, planned.visits):                      # 2. store
             buffer_obs.append(e.observations[:-1])
             buffer_targets.append(visit_targets(v, config.target_temperature))
+            buffer_returns.append(returns_to_go(e.rewards, mcts.gamma))
+        history["simulated_steps"] += planned.simulated_steps
         history["planned_mean"].append(float(np.mean([e.ret for e in planned.episodes])))
         history["planned_landed"].append(sum(e.outcome == "landed" for e in planned.episodes))
         history["actions"].append(np.bincount(np.concatenate([e.actions for e in planned.episodes]),
                                               minlength=N_ACTIONS).tolist())
-        losses = distill(net, np.concatenate(buffer_obs), np.concatenate(buffer_targets),  # 3. train
-                         config, generator)
+        obs = np.concatenate(buffer_obs)
+        losses = distill(net, obs, np.concatenate(buffer_targets), config, generator)   # 3. train
+        if value is not None:
+            value = fit_value(obs, np.concatenate(buffer_returns), steps=config.value_updates,
+                              seed=config.seed + g, start=value)
         history["loss"].append(losses)
-        history["states"].append(int(sum(len(o) for o in buffer_obs)))
+        history["states"].append(int(len(obs)))
         score = evaluate(net, f"generation {g + 1}", seeds=dev).mean                # 4. evaluate
         history["dev_mean"].append(score)
-        if score > best:
-            best, best_state = score, copy.deepcopy(net.state_dict())
+        if score > best[0]:
+            best = (score, copy.deepcopy(net.state_dict()), value and copy.deepcopy(value.state_dict()))
     history["best_generation"] = int(np.argmax(history["dev_mean"]))
-    return {"state_dict": best_state, "history": history}
+    history["value_states"] = int(value_info["states"])      # the prior's own flights behind the first value
+    history["wall_seconds"] = time.perf_counter() - began
+    return {"state_dict": best[1], "value_state_dict": best[2], "history": history}
 
 
 def train_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(),
-                    progress: bool = True) -> tuple[PolicyNet, dict]:
-    """:func:`mcts_self_play` through the artifact cache (key: config, prior's weights, code)."""
+                    progress: bool = True) -> tuple[PolicyNet, PolicyNet | None, dict]:
+    """:func:`mcts_self_play` through the artifact cache (key: config, prior's weights, code).
+    Returns the best generation's network, its value network (None without a value leaf)
+    and the history."""
     import lunarlab.mcts as this_module
     import lunarlab.simulator as simulator_module
     from .artifacts import cached, fingerprint
@@ -530,4 +652,62 @@ def train_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(),
                  code=[this_module, simulator_module])
     net = PolicyNet(prior.hidden)
     net.load_state_dict(art["state_dict"])
-    return net.eval(), art["history"]
+    value = None
+    if art["value_state_dict"] is not None:
+        value = PolicyNet(n_actions=1)
+        value.load_state_dict(art["value_state_dict"])
+        value.eval()
+    return net.eval(), value, art["history"]
+
+
+# ------------------------------------------------------------ the course's planners (chapters 7 and 8)
+
+# Chosen on development seeds in chapter 7: a value at the end of a 10-step rollout
+# (discounted by 0.99), 16 simulations per step, and per prior the temperature of its
+# softened priors (a sure, strong prior is trusted as it is; a weak one is softened).
+PLANNER = MCTSConfig(simulations=16, rollout_steps=10, leaf_value="value", gamma=0.99)
+TEMPERATURE = {"weak prior": 4.0, "DAgger": 1.0}
+SELF_PLAY = SelfPlayConfig(mcts=dataclasses.replace(PLANNER, prior_temperature=TEMPERATURE["weak prior"],
+                                                    root_noise=0.25))
+DAGGER = dict(demo_episodes=20, dagger_iterations=5, dagger_episodes=10)     # chapter 5's student
+
+
+def planner_fingerprint(prior: nn.Module, value: nn.Module | None, config: MCTSConfig) -> str:
+    """Changes whenever the planner would fly differently: its networks, config or code."""
+    import lunarlab.mcts as this_module
+    import lunarlab.simulator as simulator_module
+    from .artifacts import cache_key, fingerprint
+
+    return cache_key("planner", {"prior": fingerprint(prior), "value": value and fingerprint(value),
+                                 "config": dataclasses.asdict(config)}, code=[this_module, simulator_module])
+
+
+def course_agent(name: str, progress: bool = True) -> dict:
+    """The registry's hook (``lunarlab.agents``): chapter 7's planner with the DAgger prior
+    (``mcts-dagger``, flown by search: 100 seeds in the nominal world, the first 20 in a
+    perturbed one) and the network MCTS self-play trained from the weak prior (``mcts-net``,
+    flown greedily without search)."""
+    from .artifacts import fingerprint
+    from .dqn import load_expert
+    from .imitation import ImitationConfig, train_student
+
+    if name not in ("mcts-dagger", "mcts-net"):
+        raise ValueError(f"lunarlab.mcts provides the agents 'mcts-dagger' and 'mcts-net', not {name!r}")
+    expert, _ = load_expert(progress=progress)
+    if name == "mcts-dagger":
+        prior, _ = train_student("DAgger", expert, ImitationConfig(**DAGGER))
+        value, info = prior_value(prior, PLANNER.gamma)
+        config = dataclasses.replace(PLANNER, prior_temperature=TEMPERATURE["DAgger"])
+
+        def fly(seeds, perturbation):
+            return planner_result(prior, "MCTS (DAgger prior)", seeds, config, perturbation, value=value)[0]
+        return {"policy": None, "fingerprint": planner_fingerprint(prior, value, config), "evaluate": fly,
+                "max_seeds": {"nominal": 100, "perturbed": 20},
+                "cost": {"env_steps": info["states"], "expert_labels": 0, "simulated_steps": 0,
+                         "minutes": info["seconds"] / 60, "upstream": ["dagger"]}}
+    weak, weak_info = weak_prior(expert)
+    net, _, history = train_self_play(weak, SELF_PLAY, progress=progress)
+    return {"policy": net, "fingerprint": fingerprint(net), "history": history,
+            "cost": {"env_steps": history["states"][-1] + history["value_states"],
+                     "expert_labels": weak_info["demo_states"], "simulated_steps": history["simulated_steps"],
+                     "minutes": history["wall_seconds"] / 60, "upstream": ["expert"]}}

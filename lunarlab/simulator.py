@@ -133,7 +133,8 @@ class Simulator:
         self.env.reset(seed=int(seed))
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self.env.np_random = self.rng       # the copies' own noise, never the real env's
-        self.steps = 0
+        self.steps = 0          # the episode's step count (a restore sets it)
+        self.simulated = 0      # steps this simulator has taken in all (what a planner's lookahead cost)
 
     @property
     def unwrapped(self):
@@ -208,6 +209,7 @@ class Simulator:
         if not lander.awake:
             terminated, reward = True, 100.0
         self.steps += 1
+        self.simulated += 1
         return (np.array(state, dtype=np.float32), float(reward), terminated,
                 (not terminated) and self.steps >= MAX_STEPS)
 

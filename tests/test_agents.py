@@ -109,6 +109,11 @@ def test_seeds_for_respects_max_seeds():
     assert capped.seeds_for(SEEDS) == tuple(SEEDS[:2])
     free = agents.LoadedAgent(spec, heuristic_policy, "x", agents.TrainingCost())
     assert free.seeds_for(SEEDS) == tuple(SEEDS)
+    two_caps = agents.LoadedAgent(spec, heuristic_policy, "x", agents.TrainingCost(),
+                                  max_seeds={"nominal": 3, "perturbed": 1})
+    assert two_caps.seeds_for(SEEDS) == tuple(SEEDS[:3])
+    assert two_caps.seeds_for(SEEDS, {"gravity": -10.0}) == tuple(SEEDS[:3])      # the nominal world
+    assert two_caps.seeds_for(SEEDS, Perturbation(push=2.0)) == tuple(SEEDS[:1])
 
 
 # ------------------------------------------------------------ the terminal interface

@@ -147,3 +147,64 @@ def test_visit_target_exercise_check_rejects_known_wrong_answers():
     for fn in wrong:
         with pytest.raises(exercises.ExerciseFailed):
             exercises.check_visit_target(fn)
+
+
+# ------------------------------------------------------------ the value head, parallel planning, the course's agents
+
+def test_returns_to_go_discount_from_the_end():
+    from lunarlab.mcts import returns_to_go
+
+    assert np.allclose(returns_to_go([1.0, 2.0, 4.0], 0.5), [1 + 0.5 * (2 + 0.5 * 4), 2 + 0.5 * 4, 4.0])
+    assert np.allclose(returns_to_go([1.0, 1.0], 1.0), [2.0, 1.0])
+    assert len(returns_to_go([], 0.9)) == 0
+
+
+def test_fit_value_learns_returns_repeatably_and_warm_starts():
+    from lunarlab.mcts import fit_value
+
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(512, 8)).astype(np.float32)
+    target = 150.0 * obs[:, 1] - 40.0               # in return units, far from the net's unit scale
+    a, b = fit_value(obs, target, steps=600), fit_value(obs, target, steps=600)
+    with torch.no_grad():
+        pred = a(torch.as_tensor(obs))[:, 0].numpy()
+        assert np.array_equal(pred, b(torch.as_tensor(obs))[:, 0].numpy())
+    assert 1 - np.mean((pred - target) ** 2) / np.var(target) > 0.9
+    warm = fit_value(obs, target, steps=1, lr=1e-12, start=a)      # a warm start begins where it was
+    with torch.no_grad():
+        assert np.allclose(warm(torch.as_tensor(obs))[:, 0].numpy(), pred, atol=1e-2)
+    with pytest.raises(ValueError, match="as many targets"):
+        fit_value(obs, target[:3])
+
+
+def test_parallel_planning_gives_the_same_episodes_as_one_process():
+    from lunarlab.mcts import plan_parallel
+
+    net, seeds = small_net(4), [11, 12, 13, 14, 15, 16, 17, 18]
+    config = MCTSConfig(simulations=3, rollout_steps=2)
+    one = plan_episodes(net, seeds, config)
+    two = plan_parallel(net, seeds, config, workers=2)
+    assert [e.seed for e in two.episodes] == seeds
+    for a, b, va, vb in zip(one.episodes, two.episodes, one.visits, two.visits):
+        assert np.array_equal(a.actions, b.actions) and np.array_equal(a.rewards, b.rewards)
+        assert np.array_equal(va, vb)
+    assert one.simulations == two.simulations and one.simulated_steps == two.simulated_steps > 0
+
+
+def test_the_value_leaf_is_used_and_the_course_agents_are_named():
+    from lunarlab.mcts import course_agent
+
+    net, seeds = small_net(5), [21, 22]
+    config = MCTSConfig(simulations=4, rollout_steps=0, leaf_value="value", gamma=0.99)
+    def constant_value(v):
+        value = PolicyNet((4,), n_actions=1)
+        with torch.no_grad():
+            value.body[-1].weight.zero_()
+            value.body[-1].bias.fill_(v)
+        return value.eval()
+    hopeful, gloomy = constant_value(1e4), constant_value(-1e4)   # every leaf superb / every leaf dire
+    up = plan_episodes(net, seeds, config, value=hopeful, max_steps=3)
+    down = plan_episodes(net, seeds, config, value=gloomy, max_steps=3)
+    assert np.nanmax(up.values[0][0]) > 1e3 and np.nanmax(down.values[0][0]) < -1e3
+    with pytest.raises(ValueError, match="mcts-dagger"):
+        course_agent("mcts")

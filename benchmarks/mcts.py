@@ -8,8 +8,11 @@ Prints, one JSON line each:
 * snapshot+restore pairs per second beside the raw step rate (Gymnasium's
   step and the simulator's lean step, in free flight);
 * for the weak prior (chapter 7's rule: behavioral cloning from one
-  demonstration) at each budget (0 = the prior alone): mean return, landings,
-  decisions per second;
+  demonstration), with the course's planner (``mcts.PLANNER``: a 10-step
+  rollout ended by the prior's own value, the weak prior's temperature), at
+  each budget (0 = the prior alone): mean return, landings, the paired
+  difference to the prior, decisions per second (wall time, planning split
+  over the cores);
 * reuse against rebuild at the same budget, paired on the same seeds.
 Everything runs with the evaluation seeds locked; planner runs are cached
 artifacts (the chapter reuses those with the same configuration).
@@ -26,7 +29,7 @@ import lunarlab  # noqa: F401  (one torch thread)
 from lunarlab.dqn import load_expert
 from lunarlab.envs import dev_seeds, eval_seeds_locked, make_env
 from lunarlab.evaluate import compare, evaluate
-from lunarlab.mcts import MCTSConfig, planner_result, weak_prior
+from lunarlab.mcts import PLANNER, TEMPERATURE, MCTSConfig, planner_result, prior_value, weak_prior
 from lunarlab.simulator import Simulator, restore, snapshot
 
 
@@ -77,19 +80,23 @@ def run(args) -> None:
     print(json.dumps({"weak prior": f"BC from the demonstration on seed {50_005 + info['k']}",
                       "validation mean": round(info["validation_mean"], 1), "tried": info["tried"]}), flush=True)
     seeds = dev_seeds(args.episodes)
+    value, value_info = prior_value(prior, PLANNER.gamma)
+    print(json.dumps({"prior's value": f"{value_info['states']} states of its own flights",
+                      "R2": round(value_info["r2"], 3)}), flush=True)
+    planner = dataclasses.replace(PLANNER, prior_temperature=TEMPERATURE["weak prior"])
     base = evaluate(prior, "weak prior", seeds=seeds)
-    results = {}
     for budget in args.budgets:
         if budget == 0:
             print(json.dumps({"simulations": 0, **base.row()}), flush=True)
             continue
-        r, rec = planner_result(prior, f"MCTS {budget}", seeds, MCTSConfig(simulations=budget))
-        results[budget] = r
+        r, rec = planner_result(prior, f"MCTS {budget}", seeds, dataclasses.replace(planner, simulations=budget),
+                                value=value)
         print(json.dumps({"simulations": budget, **r.row(), "decisions/s": round(rec["decisions"] / rec["seconds"], 1),
+                          "simulated steps/decision": round(rec["simulated_steps"] / rec["decisions"], 1),
                           "vs prior": str(compare(r, base))}), flush=True)
-    config = MCTSConfig(simulations=args.reuse_budget)
-    reuse, rec_a = planner_result(prior, "reuse", seeds, config)
-    rebuild, rec_b = planner_result(prior, "rebuild", seeds, dataclasses.replace(config, reuse=False))
+    config = dataclasses.replace(planner, simulations=args.reuse_budget)
+    reuse, rec_a = planner_result(prior, "reuse", seeds, dataclasses.replace(config, reuse=True), value=value)
+    rebuild, rec_b = planner_result(prior, "rebuild", seeds, dataclasses.replace(config, reuse=False), value=value)
     print(json.dumps({"reuse vs rebuild": str(compare(reuse, rebuild)), "reuse": reuse.row(),
                       "rebuild": rebuild.row(),
                       "decisions/s": [round(rec_a["decisions"] / rec_a["seconds"], 1),

@@ -26,6 +26,7 @@ the entry (``selfplay``: ``lunarlab.selfplay``; ``mcts-dagger`` and
                 "fingerprint": "...",           # changes whenever the agent changes
                 "cost": {"env_steps": ..., "expert_labels": ..., "simulated_steps": ..., "minutes": ...},
                 "evaluate": fn,                 # optional: fn(seeds, perturbation) -> EvalResult
+                "episodes": fn,                 # optional, with evaluate: fn(seeds) -> the nominal episodes
                 "max_seeds": 20,                # optional: at most this many seeds per condition, or
                                                 # {"nominal": 100, "perturbed": 20}
                 "history": {...}}               # optional: the training history
@@ -97,6 +98,7 @@ class LoadedAgent:
     fingerprint: str
     cost: TrainingCost
     evaluator: Callable[[Sequence[int], Perturbation], EvalResult] | None = None
+    flier: Callable[[Sequence[int]], Sequence] | None = None    # seeds -> its nominal episodes (for recordings)
     max_seeds: int | Mapping[str, int] | None = None
     history: Mapping | None = dataclasses.field(default=None, repr=False)   # its training history
 
@@ -219,7 +221,8 @@ def load(name: str, progress: bool = True) -> LoadedAgent:
     provided = importlib.import_module(s.provider).course_agent(name, progress=progress)
     return LoadedAgent(s, provided.get("policy"), str(provided["fingerprint"]),
                        TrainingCost.from_mapping(provided.get("cost", {})),
-                       evaluator=provided.get("evaluate"), max_seeds=provided.get("max_seeds"),
+                       evaluator=provided.get("evaluate"), flier=provided.get("episodes"),
+                       max_seeds=provided.get("max_seeds"),
                        history=provided.get("history"))
 
 

@@ -35,12 +35,22 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 
+class Words(str):
+    """Text glued into the prose as it is (a plain str would show its quotes)."""
+
+    def __repr__(self) -> str:
+        return str(self)
+
+
 def glue(name: str, value: Any) -> Any:
-    """Glue ``value`` under ``name`` for ``{glue:text}`` in the prose; returns it."""
+    """Glue ``value`` under ``name`` for ``{glue:text}`` in the prose; returns it.
+    Text is glued without quotes."""
     from myst_nb import glue as _glue
 
     if isinstance(value, np.generic):
         value = value.item()
+    if isinstance(value, str) and not isinstance(value, Words):
+        value = Words(value)
     _glue(name, value, display=False)
     return value
 

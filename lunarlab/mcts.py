@@ -500,8 +500,8 @@ def planner_result(prior: Agent, name: str, seeds: Sequence[int], config: MCTSCo
                    perturbation: Perturbation | Mapping | None = None, value: Agent | None = None):
     """Plan one episode per seed and score them as an :class:`~lunarlab.evaluate.EvalResult`,
     through the artifact cache (the key: config, seeds, the networks' weights, this
-    module's and the simulator's source). Also returns the planning record: root
-    visits per step, and the wall time."""
+    module's and the simulator's source). Also returns the planning record: the
+    episodes, root visits per step, decisions, simulations, simulated steps, wall time."""
     import lunarlab.mcts as this_module
     import lunarlab.simulator as simulator_module
     from .artifacts import cached, fingerprint
@@ -530,7 +530,7 @@ def planner_result(prior: Agent, name: str, seeds: Sequence[int], config: MCTSCo
                 for e in art["episodes"]]
     record = {"visits": [v.numpy() for v in art["visits"]], "seconds": art["seconds"],
               "decisions": sum(len(e) for e in episodes), "simulations": art["simulations"],
-              "simulated_steps": art["simulated_steps"]}
+              "simulated_steps": art["simulated_steps"], "episodes": episodes}
     return from_episodes(episodes, name, perturbation), record
 
 
@@ -542,6 +542,7 @@ class SelfPlayConfig:
     episodes: int = 8              # planned episodes per generation, on training seeds
     mcts: MCTSConfig = MCTSConfig(simulations=16, root_noise=0.25)
     target_temperature: float = 1.0  # training target = visits ** (1 / T), normalised
+    trained_temperature: float | None = None  # priors' temperature once the net learned from search (None: mcts's)
     updates: int = 1500            # policy gradient steps per generation (warm start)
     value_updates: int = 1500      # value gradient steps per generation (warm start), on planned returns
     batch_size: int = 128
@@ -558,6 +559,8 @@ class SelfPlayConfig:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if not (self.target_temperature > 0 and self.lr > 0):
             raise ValueError("target_temperature and lr must be positive")
+        if self.trained_temperature is not None and not self.trained_temperature > 0:
+            raise ValueError(f"trained_temperature must be positive or None, got {self.trained_temperature}")
         check_training_seed(self.seed_offset)
         check_training_seed(self.seed_offset + self.generations * self.episodes - 1)
 
@@ -611,6 +614,8 @@ def mcts_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(), 
     for g in progress_bar(range(config.generations), desc="self-play", disable=not progress):
         seeds = training_seeds(config.episodes, config.seed_offset + g * config.episodes)
         mcts = dataclasses.replace(config.mcts, seed=config.mcts.seed + g)
+        if g > 0 and config.trained_temperature is not None:       # its priors now come from search
+            mcts = dataclasses.replace(mcts, prior_temperature=config.trained_temperature)
         planned = plan_parallel(net, seeds, mcts, value=value)                  # 1. plan
         for e, v in zip(planned.episodes, planned.visits):                      # 2. store
             buffer_obs.append(e.observations[:-1])
@@ -699,9 +704,11 @@ def course_agent(name: str, progress: bool = True) -> dict:
         value, info = prior_value(prior, PLANNER.gamma)
         config = dataclasses.replace(PLANNER, prior_temperature=TEMPERATURE["DAgger"])
 
-        def fly(seeds, perturbation):
-            return planner_result(prior, "MCTS (DAgger prior)", seeds, config, perturbation, value=value)[0]
-        return {"policy": None, "fingerprint": planner_fingerprint(prior, value, config), "evaluate": fly,
+        def fly(seeds, perturbation=None):
+            return planner_result(prior, "MCTS (DAgger prior)", seeds, config, perturbation, value=value)
+        return {"policy": None, "fingerprint": planner_fingerprint(prior, value, config),
+                "evaluate": lambda seeds, perturbation: fly(seeds, perturbation)[0],
+                "episodes": lambda seeds: fly(seeds)[1]["episodes"],
                 "max_seeds": {"nominal": 100, "perturbed": 20},
                 "cost": {"env_steps": info["states"], "expert_labels": 0, "simulated_steps": 0,
                          "minutes": info["seconds"] / 60, "upstream": ["dagger"]}}

@@ -21,6 +21,7 @@ AGENT_COLORS = {
     "random": "#8c8c8c",
     "self-play": "#937860",
     "MCTS": "#da8bc3",
+    "MCTS net": "#64b5cd",
 }
 ALIASES = {"DQN expert": "expert", "behavioral cloning": "BC"}
 NEUTRAL = "#333333"
@@ -776,5 +777,78 @@ def root_decision(visits: Sequence[float], priors: Sequence[float], values: Sequ
         pad = 0.35 * (hi - lo if hi > lo else 1.0)
         ax.set_xlim(lo - (pad if lo < 0 else 0), hi + pad)
     fig.suptitle(title, fontweight="bold")
+    fig.tight_layout()
+    return fig
+
+
+def return_vs_simulations(results: Mapping[int, object], prior_name: str = "the prior alone") -> plt.Figure:
+    """Mean return (with its 95% CI) and share of landings against the simulations per
+    step; ``results[0]`` is the prior flying alone (the zero point)."""
+    budgets = sorted(results)
+    means = np.array([results[b].mean for b in budgets])
+    ci = np.array([results[b].ci() for b in budgets])
+    landed = np.array([100 * np.mean(np.asarray(results[b].outcomes) == "landed") for b in budgets])
+    x = np.arange(len(budgets))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
+    ax.errorbar(x, means, yerr=[means - ci[:, 0], ci[:, 1] - means], color=color("MCTS"), marker="o",
+                capsize=4, lw=1.8)
+    bx.plot(x, landed, color=color("MCTS"), marker="o", lw=1.8)
+    labels = [prior_name if b == 0 else str(b) for b in budgets]
+    for a, ylabel in ((ax, "mean return (95% CI)"), (bx, "landed (%)")):
+        a.set_xticks(x, labels, fontsize=9)
+        a.set_xlabel("simulations per step")
+        a.set_ylabel(ylabel)
+    bx.set_ylim(0, 105)
+    n = results[budgets[0]].n
+    fig.suptitle(f"What more search buys ({n} development seeds)", fontweight="bold")
+    fig.tight_layout()
+    return fig
+
+
+def mcts_generations(history: Mapping, reference: Mapping[str, float] | None = None) -> plt.Figure:
+    """MCTS self-play per generation: the training loss (cross-entropy to the search's
+    visit distribution, mean per generation with its spread over updates) and the greedy
+    network's mean return on development seeds (generation 0: the start); the kept
+    generation ringed. ``reference``: horizontal lines (label -> return)."""
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10.5, 3.8))
+    losses = [np.asarray(l, dtype=float) for l in history["loss"]]
+    gens = np.arange(1, len(losses) + 1)
+    ax.plot(gens, [l.mean() for l in losses], color=color("MCTS net"), marker="o", lw=1.8, label="mean")
+    ax.fill_between(gens, [np.percentile(l, 10) for l in losses], [np.percentile(l, 90) for l in losses],
+                    color=color("MCTS net"), alpha=0.2, label="10-90% of updates")
+    ax.set_xticks(gens)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("cross-entropy to the visit distribution")
+    ax.set_title("Training loss", fontsize=11)
+    ax.legend(fontsize=9)
+    dev = np.asarray(history["dev_mean"], dtype=float)
+    bx.plot(np.arange(len(dev)), dev, color=color("MCTS net"), marker="o", lw=1.8, label="greedy network")
+    best = int(history["best_generation"])
+    bx.scatter([best], [dev[best]], s=180, facecolor="none", edgecolor="black", zorder=3, label="kept")
+    for i, (label, value) in enumerate((reference or {}).items()):
+        bx.axhline(value, color=color(label), ls="--", lw=1.2, label=label)
+    bx.set_xticks(np.arange(len(dev)))
+    bx.set_xlabel("generation (0: the start)")
+    bx.set_ylabel("mean return, development seeds")
+    bx.set_title("Average evaluation reward", fontsize=11)
+    bx.legend(fontsize=9)
+    fig.suptitle("MCTS self-play across generations", fontweight="bold")
+    fig.tight_layout()
+    return fig
+
+
+def search_actions(counts: Sequence[Sequence[int]], action_names: Sequence[str]) -> plt.Figure:
+    """The actions the search selected in the planned episodes, share per generation
+    (seaborn), one row of bars per action."""
+    import pandas as pd
+
+    rows = [{"generation": g + 1, "action": action_names[a], "share": c[a] / max(sum(c), 1)}
+            for g, c in enumerate(counts) for a in range(len(action_names))]
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    sns.barplot(pd.DataFrame(rows), x="action", y="share", hue="generation", palette="crest", ax=ax)
+    ax.set_ylabel("share of the planner's actions")
+    ax.set_xlabel("")
+    ax.set_title("The actions the search selected, by generation")
+    ax.legend(title="generation", fontsize=8, ncol=len(counts))
     fig.tight_layout()
     return fig

@@ -15,7 +15,7 @@ import dataclasses
 import io
 import os
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -139,11 +139,13 @@ def record(agent: Agent | None, seed: int, out: str | os.PathLike,
                      size_bytes=len(data))
 
 
-def scored_landing(agent: Agent, fingerprint: str, seed: int, seeds: Sequence[int], name: str = "agent") -> dict:
+def scored_landing(agent: Agent | None, fingerprint: str, seed: int, seeds: Sequence[int], name: str = "agent",
+                   fly: Callable[[Sequence[int]], Sequence] | None = None) -> dict:
     """The GIF of the episode on ``seed`` exactly as an evaluation over ``seeds`` flew it (all
-    seeds in lockstep, as :func:`lunarlab.evaluate.evaluate` does), cached by the agent's
-    ``fingerprint`` and the seeds. Returns ``{"gif": bytes, "seed", "ret", "outcome", "steps",
-    "caption"}``."""
+    seeds in lockstep, as :func:`lunarlab.evaluate.evaluate` does; or ``fly(seeds)``, which
+    returns the episodes, for an agent the plain rollout cannot fly, such as a planner),
+    cached by the agent's ``fingerprint`` and the seeds. Returns ``{"gif": bytes, "seed",
+    "ret", "outcome", "steps", "caption"}``."""
     import tempfile
 
     import torch
@@ -155,7 +157,8 @@ def scored_landing(agent: Agent, fingerprint: str, seed: int, seeds: Sequence[in
         raise ValueError(f"seed {seed} is not among the {len(seeds)} evaluation seeds given")
 
     def build(_) -> dict:
-        episode = {e.seed: e for e in run_episodes(agent, seeds)}[int(seed)]
+        flown = fly(seeds) if fly is not None else run_episodes(agent, seeds)
+        episode = {e.seed: e for e in flown}[int(seed)]
         with tempfile.TemporaryDirectory() as folder:
             rec = record(None, seed, Path(folder) / "landing.gif", actions=episode.actions)
             data = rec.path.read_bytes()

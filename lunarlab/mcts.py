@@ -667,12 +667,14 @@ def train_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(),
 
 # ------------------------------------------------------------ the course's planners (chapters 7 and 8)
 
-# Chosen on development seeds in chapter 7: a value at the end of a 10-step rollout
-# (discounted by 0.99), 16 simulations per step, and per prior the temperature of its
-# softened priors (a sure, strong prior is trusted as it is; a weak one is softened).
-PLANNER = MCTSConfig(simulations=16, rollout_steps=10, leaf_value="value", gamma=0.99)
+# Chosen on development seeds in chapter 7: the leaf scored by the prior's learned value
+# (discounted by 0.99) with no rollout, 16 simulations per step, and per prior the
+# temperature of its softened priors (a sure, strong prior is trusted as it is; a weak
+# one is softened).
+PLANNER = MCTSConfig(simulations=16, rollout_steps=0, leaf_value="value", gamma=0.99)
 TEMPERATURE = {"weak prior": 4.0, "DAgger": 1.0}
-SELF_PLAY = SelfPlayConfig(mcts=dataclasses.replace(PLANNER, prior_temperature=TEMPERATURE["weak prior"],
+SELF_PLAY = SelfPlayConfig(generations=6, trained_temperature=1.0,   # a net trained on search is trusted as it is
+                           mcts=dataclasses.replace(PLANNER, prior_temperature=TEMPERATURE["weak prior"],
                                                     root_noise=0.25))
 DAGGER = dict(demo_episodes=20, dagger_iterations=5, dagger_episodes=10)     # chapter 5's student
 

@@ -116,6 +116,8 @@ def test_self_play_records_every_generation_and_keeps_the_best():
     net.load_state_dict(out["state_dict"])
     with pytest.raises(ValueError, match="generations"):
         SelfPlayConfig(generations=7)
+    with pytest.raises(ValueError, match="trained_temperature"):
+        SelfPlayConfig(trained_temperature=0.0)
 
 
 def stub(*args):

@@ -8,8 +8,8 @@ Prints, one JSON line each:
 * snapshot+restore pairs per second beside the raw step rate (Gymnasium's
   step and the simulator's lean step, in free flight);
 * for the weak prior (chapter 7's rule: behavioral cloning from one
-  demonstration), with the course's planner (``mcts.PLANNER``: a 10-step
-  rollout ended by the prior's own value, the weak prior's temperature), at
+  demonstration), with the course's planner (``mcts.PLANNER``: each leaf
+  scored by the prior's own learned value, the weak prior's temperature), at
   each budget (0 = the prior alone): mean return, landings, the paired
   difference to the prior, decisions per second (wall time, planning split
   over the cores);

@@ -34,7 +34,8 @@ the entry (``selfplay``: ``lunarlab.selfplay``; ``mcts-dagger`` and
 ``evaluate`` is for agents that the plain rollout cannot fly (a planner needs
 the environment's state, not only the observation); ``max_seeds`` marks an
 agent too costly for every seed (the planner uses the first seeds of each
-list; a mapping gives one cap for the nominal world and one for perturbed ones). The provider should not import this module: its source would enter the
+list; a mapping gives one cap for the nominal world and one for perturbed
+ones). The provider should not import this module: its source would enter the
 cache key of the provider's trained models.
 """
 

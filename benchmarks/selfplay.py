@@ -26,13 +26,11 @@ import dataclasses
 import json
 
 import lunarlab  # noqa: F401  (one torch thread)
+from lunarlab import agents
 from lunarlab.dqn import load_expert
 from lunarlab.envs import dev_seeds, eval_seeds_locked
 from lunarlab.evaluate import compare, evaluate, evaluate_suite
-from lunarlab.imitation import ImitationConfig, train_student
 from lunarlab.selfplay import ABLATIONS, SelfPlayConfig, load_selfplay
-
-DAGGER = ImitationConfig(demo_episodes=20, dagger_iterations=5, dagger_episodes=10)
 
 
 def bar_row(name: str, agent, refs: dict, seeds, history: dict) -> dict:
@@ -74,7 +72,7 @@ def main() -> None:
 
 def run(args) -> None:
     expert, _ = load_expert(progress=False)
-    start, _ = train_student("DAgger", expert, DAGGER)
+    start = agents.load("dagger", progress=False).policy      # chapter 5's student
     seeds = dev_seeds(args.episodes)
     refs = {"start suite": evaluate_suite(start, "DAgger", seeds), "start nominal": evaluate(start, "DAgger", seeds),
             "expert suite": evaluate_suite(expert, "expert", seeds)}

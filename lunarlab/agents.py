@@ -21,7 +21,8 @@ Agents that later chapters add plug in through a provider module, named in
 the entry (``selfplay``: ``lunarlab.selfplay``; ``mcts-dagger`` and
 ``mcts-net``: ``lunarlab.mcts``). The provider defines::
 
-    def course_agent(name: str, progress: bool = True) -> dict:
+    def course_agent(name: str, load, progress: bool = True) -> dict:
+        start = load("dagger", progress).policy   # an upstream agent, from this registry
         return {"policy": agent,               # observations -> action scores, or None
                 "fingerprint": "...",           # changes whenever the agent changes
                 "cost": {"env_steps": ..., "expert_labels": ..., "simulated_steps": ..., "minutes": ...},
@@ -36,7 +37,9 @@ the environment's state, not only the observation); ``max_seeds`` marks an
 agent too costly for every seed (the planner uses the first seeds of each
 list; a mapping gives one cap for the nominal world and one for perturbed
 ones). The provider should not import this module: its source would enter the
-cache key of the provider's trained models.
+cache key of the provider's trained models. It gets the agents it starts from
+through ``load`` (this module's :func:`load`), so each agent's recipe is written
+once, here.
 """
 
 from __future__ import annotations
@@ -79,7 +82,7 @@ class AgentSpec:
     chapter: str                # the chapter that builds it
     signal: str                 # what it learned from
     loader: Callable[[bool], "LoadedAgent"] | None = None   # None: comes from ``provider``
-    provider: str | None = None  # module that defines course_agent(name, progress)
+    provider: str | None = None  # module that defines course_agent(name, load, progress)
 
     @property
     def available(self) -> bool:
@@ -219,7 +222,7 @@ def load(name: str, progress: bool = True) -> LoadedAgent:
         raise AgentUnavailable(f"agent {name!r} comes from {s.provider}.course_agent, which does not exist "
                                f"in this checkout yet (chapter {s.chapter}); available now: "
                                f"{', '.join(available())}")
-    provided = importlib.import_module(s.provider).course_agent(name, progress=progress)
+    provided = importlib.import_module(s.provider).course_agent(name, load, progress=progress)
     return LoadedAgent(s, provided.get("policy"), str(provided["fingerprint"]),
                        TrainingCost.from_mapping(provided.get("cost", {})),
                        evaluator=provided.get("evaluate"), flier=provided.get("episodes"),

@@ -584,17 +584,14 @@ def load_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig = 
     return load_agent(artifact["state_dict"]), artifact["history"], league
 
 
-def course_agent(name: str, progress: bool = True) -> dict:
-    """The registry's hook (``lunarlab.agents``): chapter 6's self-play agent."""
+def course_agent(name: str, load, progress: bool = True) -> dict:
+    """The registry's hook (``lunarlab.agents``): chapter 6's self-play agent, from the
+    DAgger student and the expert that ``load`` (the registry's loader) gives."""
     from .artifacts import fingerprint
-    from .dqn import load_expert
-    from .imitation import ImitationConfig, train_student
 
     if name != "selfplay":
         raise ValueError(f"lunarlab.selfplay provides the agent 'selfplay', not {name!r}")
-    expert, _ = load_expert(progress=progress)
-    start, _ = train_student("DAgger", expert, ImitationConfig(demo_episodes=20, dagger_iterations=5,
-                                                               dagger_episodes=10))
+    expert, start = load("expert", progress).policy, load("dagger", progress).policy
     agent, history, _ = load_selfplay(start, expert, SelfPlayConfig(), progress=progress)
     return {"policy": agent, "fingerprint": fingerprint(agent),
             "cost": {"env_steps": int(history["env_steps"]), "expert_labels": int(history["demo_states"]),

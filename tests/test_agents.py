@@ -61,7 +61,7 @@ def fake_provider(monkeypatch):
         calls.append(tuple(seeds))
         return evaluate(heuristic_policy, "MCTS (DAgger prior)", seeds, perturbation)
 
-    def course_agent(name, progress=True):
+    def course_agent(name, load, progress=True):
         if name == "selfplay":
             return {"policy": heuristic_policy, "fingerprint": "fake-selfplay",
                     "cost": {"env_steps": 1234, "expert_labels": 0, "minutes": 1.5}}

@@ -209,4 +209,4 @@ def test_the_value_leaf_is_used_and_the_course_agents_are_named():
     down = plan_episodes(net, seeds, config, value=gloomy, max_steps=3)
     assert np.nanmax(up.values[0][0]) > 1e3 and np.nanmax(down.values[0][0]) < -1e3
     with pytest.raises(ValueError, match="mcts-dagger"):
-        course_agent("mcts")
+        course_agent("mcts", load=None)

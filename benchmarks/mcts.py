@@ -3,6 +3,7 @@ simulation budget, subtree reuse against rebuilding, all on development seeds.
 
     OMP_NUM_THREADS=1 python benchmarks/mcts.py                  # 20 development seeds
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --episodes 10 --budgets 0 4 16
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --temperatures 0.5 1   # DAgger prior
 
 Prints, one JSON line each:
 * snapshot+restore pairs per second beside the raw step rate (Gymnasium's
@@ -13,7 +14,13 @@ Prints, one JSON line each:
   each budget (0 = the prior alone): mean return, landings, the paired
   difference to the prior, decisions per second (wall time, planning split
   over the cores);
-* reuse against rebuild at the same budget, paired on the same seeds.
+* reuse against rebuild at the same budget, paired on the same seeds;
+* with ``--strong N``: chapter 5's DAgger student as the prior, at each
+  temperature of ``--temperatures``, on N development seeds that no other row
+  uses (from the 201st on): mean, failures, the paired difference to DAgger
+  alone, and how often the search overrode the prior's own greedy action.
+  Failures of a strong prior are rare, so this is the row that needs hundreds
+  of seeds; ``mcts.TEMPERATURE["DAgger"]`` was chosen from it.
 Everything runs with the evaluation seeds locked; planner runs are cached
 artifacts (the chapter reuses those with the same configuration).
 """
@@ -25,11 +32,15 @@ import dataclasses
 import json
 import time
 
+import numpy as np
+
 import lunarlab  # noqa: F401  (one torch thread)
+from lunarlab import agents
 from lunarlab.dqn import load_expert
-from lunarlab.envs import dev_seeds, eval_seeds_locked, make_env
+from lunarlab.envs import DEV_SEEDS, dev_seeds, eval_seeds_locked, make_env
 from lunarlab.evaluate import compare, evaluate
 from lunarlab.mcts import PLANNER, TEMPERATURE, MCTSConfig, planner_result, prior_value, weak_prior
+from lunarlab.rollout import scores_of
 from lunarlab.simulator import Simulator, restore, snapshot
 
 
@@ -66,8 +77,11 @@ def simulator_speed(n: int = 20_000) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20, help="development seeds")
-    parser.add_argument("--budgets", type=int, nargs="+", default=[0, 4, 8, 16, 32, 64])
+    parser.add_argument("--budgets", type=int, nargs="*", default=[0, 4, 8, 16, 32, 64],
+                        help="simulation budgets for the weak prior (none: skip the weak prior's rows)")
     parser.add_argument("--reuse-budget", type=int, default=16)
+    parser.add_argument("--strong", type=int, default=0, help="development seeds for the DAgger prior's rows")
+    parser.add_argument("--temperatures", type=float, nargs="+", default=[0.5, 1.0, 4.0])
     args = parser.parse_args()
     with eval_seeds_locked():
         run(args)
@@ -75,6 +89,33 @@ def main() -> None:
 
 def run(args) -> None:
     print(json.dumps(simulator_speed()), flush=True)
+    if args.budgets:
+        weak_rows(args)
+    if args.strong:
+        strong_rows(args)
+
+
+def strong_rows(args) -> None:
+    """The DAgger prior at each temperature, on development seeds 200, 201, ... (no other row's)."""
+    if not 0 < args.strong <= len(DEV_SEEDS) - 200:
+        raise SystemExit(f"--strong takes 1 to {len(DEV_SEEDS) - 200} seeds, got {args.strong}")
+    seeds = DEV_SEEDS[200:200 + args.strong]
+    dagger = agents.load("dagger", progress=False).policy
+    value, _ = prior_value(dagger, PLANNER.gamma)
+    alone = evaluate(dagger, "DAgger", seeds=seeds)
+    print(json.dumps({"DAgger alone": alone.row(), "seeds": f"DEV_SEEDS[200:{200 + args.strong}]"}), flush=True)
+    for t in args.temperatures:
+        r, rec = planner_result(dagger, f"MCTS, DAgger prior, T = {t:g}", seeds,
+                                dataclasses.replace(PLANNER, prior_temperature=t), value=value)
+        episodes = rec["episodes"]
+        overrode = np.mean(np.concatenate([scores_of(dagger, e.observations[:-1]).argmax(1) != e.actions
+                                           for e in episodes]))
+        print(json.dumps({"DAgger prior, T": t, **r.row(), "vs DAgger alone": str(compare(r, alone)),
+                          "overrode the prior": f"{100 * overrode:.1f}% of steps",
+                          "decisions/s": round(rec["decisions"] / rec["seconds"], 1)}), flush=True)
+
+
+def weak_rows(args) -> None:
     expert, _ = load_expert(progress=False)
     prior, info = weak_prior(expert)
     print(json.dumps({"weak prior": f"BC from the demonstration on seed {50_005 + info['k']}",

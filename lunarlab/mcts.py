@@ -669,14 +669,14 @@ def train_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(),
 
 # Chosen on development seeds in chapter 7: the leaf scored by the prior's learned value
 # (discounted by 0.99) with no rollout, 16 simulations per step, and per prior the
-# temperature of its softened priors (a sure, strong prior is trusted as it is; a weak
-# one is softened).
+# temperature of its softened priors: a weak one is softened; a strong one is sharpened,
+# so that search overrides it only on clear evidence. A strong prior's failures are rare,
+# so its temperature was chosen on many development seeds (``benchmarks/mcts.py --strong 700``).
 PLANNER = MCTSConfig(simulations=16, rollout_steps=0, leaf_value="value", gamma=0.99)
-TEMPERATURE = {"weak prior": 4.0, "DAgger": 1.0}
+TEMPERATURE = {"weak prior": 4.0, "DAgger": 0.5}
 SELF_PLAY = SelfPlayConfig(generations=6, trained_temperature=1.0,   # a net trained on search is trusted as it is
                            mcts=dataclasses.replace(PLANNER, prior_temperature=TEMPERATURE["weak prior"],
                                                     root_noise=0.25))
-DAGGER = dict(demo_episodes=20, dagger_iterations=5, dagger_episodes=10)     # chapter 5's student
 
 
 def planner_fingerprint(prior: nn.Module, value: nn.Module | None, config: MCTSConfig) -> str:
@@ -689,20 +689,17 @@ def planner_fingerprint(prior: nn.Module, value: nn.Module | None, config: MCTSC
                                  "config": dataclasses.asdict(config)}, code=[this_module, simulator_module])
 
 
-def course_agent(name: str, progress: bool = True) -> dict:
+def course_agent(name: str, load: Callable, progress: bool = True) -> dict:
     """The registry's hook (``lunarlab.agents``): chapter 7's planner with the DAgger prior
     (``mcts-dagger``, flown by search: 100 seeds in the nominal world, the first 20 in a
     perturbed one) and the network MCTS self-play trained from the weak prior (``mcts-net``,
-    flown greedily without search)."""
+    flown greedily without search). ``load`` is the registry's loader."""
     from .artifacts import fingerprint
-    from .dqn import load_expert
-    from .imitation import ImitationConfig, train_student
 
     if name not in ("mcts-dagger", "mcts-net"):
         raise ValueError(f"lunarlab.mcts provides the agents 'mcts-dagger' and 'mcts-net', not {name!r}")
-    expert, _ = load_expert(progress=progress)
     if name == "mcts-dagger":
-        prior, _ = train_student("DAgger", expert, ImitationConfig(**DAGGER))
+        prior = load("dagger", progress).policy
         value, info = prior_value(prior, PLANNER.gamma)
         config = dataclasses.replace(PLANNER, prior_temperature=TEMPERATURE["DAgger"])
 
@@ -714,7 +711,7 @@ def course_agent(name: str, progress: bool = True) -> dict:
                 "max_seeds": {"nominal": 100, "perturbed": 20},
                 "cost": {"env_steps": info["states"], "expert_labels": 0, "simulated_steps": 0,
                          "minutes": info["seconds"] / 60, "upstream": ["dagger"]}}
-    weak, weak_info = weak_prior(expert)
+    weak, weak_info = weak_prior(load("expert", progress).policy)
     net, _, history = train_self_play(weak, SELF_PLAY, progress=progress)
     return {"policy": net, "fingerprint": fingerprint(net), "history": history,
             "cost": {"env_steps": history["states"][-1] + history["value_states"],

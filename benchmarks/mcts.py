@@ -3,24 +3,32 @@ simulation budget, subtree reuse against rebuilding, all on development seeds.
 
     OMP_NUM_THREADS=1 python benchmarks/mcts.py                  # 20 development seeds
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --episodes 10 --budgets 0 4 16
-    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --temperatures 0.5 1   # DAgger prior
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700      # the course's DAgger planner
+    # how mcts.PLANNERS["DAgger"] was chosen, one setting at a time:
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --temperatures 0.5 1 --contact search --gammas 0.99
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --contact both --gammas 0.99
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --gammas 0.99 1
 
 Prints, one JSON line each:
 * snapshot+restore pairs per second beside the raw step rate (Gymnasium's
   step and the simulator's lean step, in free flight);
 * for the weak prior (chapter 7's rule: behavioral cloning from one
-  demonstration), with the course's planner (``mcts.PLANNER``: each leaf
+  demonstration), with the course's planner (``mcts.PLANNERS["weak prior"]``: each leaf
   scored by the prior's own learned value, the weak prior's temperature), at
   each budget (0 = the prior alone): mean return, landings, the paired
   difference to the prior, decisions per second (wall time, planning split
   over the cores);
 * reuse against rebuild at the same budget, paired on the same seeds;
-* with ``--strong N``: chapter 5's DAgger student as the prior, at each
-  temperature of ``--temperatures``, on N development seeds that no other row
-  uses (from the 201st on): mean, failures, the paired difference to DAgger
-  alone, and how often the search overrode the prior's own greedy action.
-  Failures of a strong prior are rare, so this is the row that needs hundreds
-  of seeds; ``mcts.TEMPERATURE["DAgger"]`` was chosen from it.
+* with ``--strong N``: chapter 5's DAgger student as the prior, on N
+  development seeds that no other row uses (from the 201st on), with
+  ``mcts.PLANNERS["DAgger"]`` or, for each setting given, each of its values
+  (``--temperatures``; ``--contact``: search while a leg touches, or let the
+  prior fly then; ``--gammas``: the discount of the search and of the value it
+  learns): mean, failures, the paired difference to DAgger alone, how often
+  the search overrode the prior's own greedy action, and how many steps were
+  searched. Failures of a strong prior are rare, so this is the row that needs
+  hundreds of seeds; ``mcts.PLANNERS["DAgger"]`` was chosen from it, one
+  setting at a time (the commands above).
 Everything runs with the evaluation seeds locked; planner runs are cached
 artifacts (the chapter reuses those with the same configuration).
 """
@@ -32,15 +40,13 @@ import dataclasses
 import json
 import time
 
-import numpy as np
 
 import lunarlab  # noqa: F401  (one torch thread)
 from lunarlab import agents
 from lunarlab.dqn import load_expert
 from lunarlab.envs import DEV_SEEDS, dev_seeds, eval_seeds_locked, make_env
 from lunarlab.evaluate import compare, evaluate
-from lunarlab.mcts import PLANNER, TEMPERATURE, MCTSConfig, planner_result, prior_value, weak_prior
-from lunarlab.rollout import scores_of
+from lunarlab.mcts import PLANNERS, MCTSConfig, overrides, planner_result, prior_value, weak_prior
 from lunarlab.simulator import Simulator, restore, snapshot
 
 
@@ -81,7 +87,10 @@ def main() -> None:
                         help="simulation budgets for the weak prior (none: skip the weak prior's rows)")
     parser.add_argument("--reuse-budget", type=int, default=16)
     parser.add_argument("--strong", type=int, default=0, help="development seeds for the DAgger prior's rows")
-    parser.add_argument("--temperatures", type=float, nargs="+", default=[0.5, 1.0, 4.0])
+    parser.add_argument("--temperatures", type=float, nargs="+", help="DAgger rows: prior temperatures")
+    parser.add_argument("--contact", choices=["search", "prior", "both"],
+                        help="DAgger rows: search while a leg touches, let the prior fly then, or both rows")
+    parser.add_argument("--gammas", type=float, nargs="+", help="DAgger rows: discounts")
     args = parser.parse_args()
     with eval_seeds_locked():
         run(args)
@@ -96,23 +105,30 @@ def run(args) -> None:
 
 
 def strong_rows(args) -> None:
-    """The DAgger prior at each temperature, on development seeds 200, 201, ... (no other row's)."""
+    """The DAgger planner, each setting as given, on development seeds 200, 201, ... (no other row's)."""
     if not 0 < args.strong <= len(DEV_SEEDS) - 200:
         raise SystemExit(f"--strong takes 1 to {len(DEV_SEEDS) - 200} seeds, got {args.strong}")
     seeds = DEV_SEEDS[200:200 + args.strong]
     dagger = agents.load("dagger", progress=False).policy
-    value, _ = prior_value(dagger, PLANNER.gamma)
     alone = evaluate(dagger, "DAgger", seeds=seeds)
     print(json.dumps({"DAgger alone": alone.row(), "seeds": f"DEV_SEEDS[200:{200 + args.strong}]"}), flush=True)
-    for t in args.temperatures:
-        r, rec = planner_result(dagger, f"MCTS, DAgger prior, T = {t:g}", seeds,
-                                dataclasses.replace(PLANNER, prior_temperature=t), value=value)
-        episodes = rec["episodes"]
-        overrode = np.mean(np.concatenate([scores_of(dagger, e.observations[:-1]).argmax(1) != e.actions
-                                           for e in episodes]))
-        print(json.dumps({"DAgger prior, T": t, **r.row(), "vs DAgger alone": str(compare(r, alone)),
-                          "overrode the prior": f"{100 * overrode:.1f}% of steps",
-                          "decisions/s": round(rec["decisions"] / rec["seconds"], 1)}), flush=True)
+    course = PLANNERS["DAgger"]
+    contact = {"search": [True], "prior": [False], "both": [True, False], None: [course.search_in_contact]}
+    for gamma in args.gammas or [course.gamma]:
+        value, _ = prior_value(dagger, gamma)
+        for t in args.temperatures or [course.prior_temperature]:
+            for search_in_contact in contact[args.contact]:
+                config = dataclasses.replace(course, prior_temperature=t, search_in_contact=search_in_contact,
+                                             gamma=gamma)
+                r, rec = planner_result(dagger, "MCTS, DAgger prior", seeds, config, value=value)
+                overrode = sum(len(overrides(dagger, e)) for e in rec["episodes"]) / rec["decisions"]
+                searched = rec["simulations"] / config.simulations / rec["decisions"]
+                print(json.dumps({"DAgger prior, T": t, "gamma": gamma,
+                                  "while a leg touches": "search" if search_in_contact else "prior",
+                                  **r.row(), "vs DAgger alone": str(compare(r, alone)),
+                                  "overrode the prior": f"{100 * overrode:.1f}% of steps",
+                                  "searched": f"{100 * searched:.0f}% of steps",
+                                  "decisions/s": round(rec["decisions"] / rec["seconds"], 1)}), flush=True)
 
 
 def weak_rows(args) -> None:
@@ -121,10 +137,10 @@ def weak_rows(args) -> None:
     print(json.dumps({"weak prior": f"BC from the demonstration on seed {50_005 + info['k']}",
                       "validation mean": round(info["validation_mean"], 1), "tried": info["tried"]}), flush=True)
     seeds = dev_seeds(args.episodes)
-    value, value_info = prior_value(prior, PLANNER.gamma)
+    planner = PLANNERS["weak prior"]
+    value, value_info = prior_value(prior, planner.gamma)
     print(json.dumps({"prior's value": f"{value_info['states']} states of its own flights",
                       "R2": round(value_info["r2"], 3)}), flush=True)
-    planner = dataclasses.replace(PLANNER, prior_temperature=TEMPERATURE["weak prior"])
     base = evaluate(prior, "weak prior", seeds=seeds)
     for budget in args.budgets:
         if budget == 0:

@@ -30,6 +30,10 @@ taken is kept (``reuse=True``) with its root put at the real state.
 
 Q-values are normalised to [0, 1] by the smallest and largest value seen in
 the tree (MuZero's rule), so ``c_puct`` does not depend on the reward scale.
+
+With ``search_in_contact=False`` a step where a leg touches the ground is not
+searched: the prior's greedy action is taken, since the planner's copy of the
+world is least exact after contact.
 """
 
 from __future__ import annotations
@@ -69,6 +73,7 @@ class MCTSConfig:
     dirichlet_alpha: float = 0.5
     solver_iterations: tuple[int, int] = (15, 5)  # Box2D's in free flight (the full 180, 60 near the ground)
     seed: int = 0                  # the simulators' own noise, and the Dirichlet draws
+    search_in_contact: bool = True  # False: while a leg touches, the prior's greedy action, no search
 
     def __post_init__(self):
         if int(self.simulations) < 1:
@@ -102,7 +107,12 @@ def softened_priors(logits: np.ndarray, temperature: float) -> np.ndarray:
 def fast_scores(agent: Agent) -> Callable[[np.ndarray], np.ndarray]:
     """``agent``'s action scores as a numpy function: a plain MLP (Linear/ReLU layers)
     is run in numpy (faster than torch on the small batches of a planner), anything
-    else through :func:`lunarlab.rollout.scores_of`."""
+    else through :func:`lunarlab.rollout.scores_of`.
+
+    Each row is its own vector-matrix product, so a row's scores are the same bits
+    whichever other rows share the call. (One matrix product over the batch sums in
+    an order that depends on the batch size, and a chaotic flight amplifies the last
+    bit: the same episode then came out differently in a batch of 300 and of 700.)"""
     body = agent.body if isinstance(agent, PolicyNet) else agent
     if not isinstance(body, nn.Sequential) or not all(isinstance(m, (nn.Linear, nn.ReLU)) for m in body):
         return lambda obs: scores_of(agent, obs)
@@ -112,7 +122,7 @@ def fast_scores(agent: Agent) -> Callable[[np.ndarray], np.ndarray]:
     def scores(obs):
         h = np.asarray(obs, dtype=np.float32)
         for op in ops:
-            h = h @ op[0] + op[1] if op is not None else np.maximum(h, 0.0)
+            h = np.matmul(h[:, None, :], op[0])[:, 0] + op[1] if op is not None else np.maximum(h, 0.0)
         return h
     return scores
 
@@ -250,10 +260,10 @@ def plan_episodes(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSC
         live = [tr for tr in trees if not (tr.terminated or tr.truncated)]
         if not live:
             break
-        _new_roots(live, net, config)
-        for _ in range(config.simulations):
-            _simulate(live, net, value_fn, config)
-        total += config.simulations * len(live)
+        searched = _new_roots(live, net, config)
+        for _ in range(config.simulations if searched else 0):
+            _simulate(searched, net, value_fn, config)
+        total += config.simulations * len(searched)
         for tr in live:
             _act(tr, config, max_steps)
         bar.update(1)
@@ -272,11 +282,22 @@ def plan_episodes(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSC
     return PlannedEpisodes(episodes, visits, priors, values, total, sum(tr.sim.simulated for tr in trees))
 
 
-def _new_roots(live: list[_Tree], net, config: MCTSConfig) -> None:
+def _touching(tr: _Tree) -> bool:
+    """Whether a leg of the real lander touches the ground (observation entries 6 and 7)."""
+    return bool(tr.obs[6] > 0.5 or tr.obs[7] > 0.5)
+
+
+def _new_roots(live: list[_Tree], net, config: MCTSConfig) -> list[_Tree]:
     """A root at the real state of each tree: the kept subtree or a fresh node, and
-    the network's priors at the real state (one batched call)."""
+    the network's priors at the real state (one batched call). Returns the trees to
+    search; the others (a leg down, with ``search_in_contact=False``) get a fresh root
+    without visits, so that the real step takes the prior's greedy action."""
     priors = softened_priors(net(np.stack([tr.obs for tr in live])), config.prior_temperature)
+    searched = []
     for tr, p in zip(live, priors):
+        if not config.search_in_contact and _touching(tr):
+            tr.root = Node(p)
+            continue
         if tr.root is None:
             tr.root = Node(p)
         tr.bounds = MinMax()        # Q normalised by this step's backups only, kept subtree or not
@@ -285,6 +306,8 @@ def _new_roots(live: list[_Tree], net, config: MCTSConfig) -> None:
         if config.root_noise > 0:
             d = tr.sim.rng.dirichlet([config.dirichlet_alpha] * N_ACTIONS)
             tr.root.prior = (1 - config.root_noise) * tr.root.prior + config.root_noise * d
+        searched.append(tr)
+    return searched
 
 
 def _simulate(live: list[_Tree], net, value_fn, config: MCTSConfig) -> None:
@@ -385,9 +408,9 @@ def plan_step(prior: Agent, env, seed: int, obs: np.ndarray, config: MCTSConfig 
     net = fast_scores(prior)
     value_fn = fast_scores(value) if value is not None else None
     tree = _Tree(seed, perturbation, config, real=env, obs=np.asarray(obs))
-    _new_roots([tree], net, config)
-    for _ in range(config.simulations):
-        _simulate([tree], net, value_fn, config)
+    searched = _new_roots([tree], net, config)
+    for _ in range(config.simulations if searched else 0):
+        _simulate(searched, net, value_fn, config)
     tree.sim.close()
     return tree.root
 
@@ -534,6 +557,13 @@ def planner_result(prior: Agent, name: str, seeds: Sequence[int], config: MCTSCo
     return from_episodes(episodes, name, perturbation), record
 
 
+def overrides(prior: Agent, episode: Episode, sure: float = 0.0) -> np.ndarray:
+    """The steps of a planned ``episode`` where search took another action than ``prior``'s
+    greedy one while the prior (its own softmax) gave that greedy action at least ``sure``."""
+    p = softened_priors(scores_of(prior, episode.observations[:len(episode.actions)]), 1.0)
+    return np.flatnonzero((p.argmax(axis=1) != episode.actions) & (p.max(axis=1) >= sure))
+
+
 # ------------------------------------------------------------ MCTS self-play
 
 @dataclasses.dataclass(frozen=True)
@@ -568,6 +598,8 @@ class SelfPlayConfig:
 def visit_targets(visits: np.ndarray, temperature: float = 1.0) -> np.ndarray:
     """Root visit counts to a training distribution: ``N ** (1 / T)``, normalised per row."""
     v = np.asarray(visits, dtype=np.float64) ** (1.0 / temperature)
+    if (v.sum(axis=1) == 0).any():
+        raise ValueError("a step without visits (not searched: search_in_contact=False) has no visit target")
     return v / v.sum(axis=1, keepdims=True)
 
 
@@ -670,13 +702,16 @@ def train_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(),
 # Chosen on development seeds in chapter 7: the leaf scored by the prior's learned value
 # (discounted by 0.99) with no rollout, 16 simulations per step, and per prior the
 # temperature of its softened priors: a weak one is softened; a strong one is sharpened,
-# so that search overrides it only on clear evidence. A strong prior's failures are rare,
-# so its temperature was chosen on many development seeds (``benchmarks/mcts.py --strong 700``).
+# so that search overrides it only on clear evidence; it flies on its own while a leg
+# touches, where the planner's model is least exact; and its search maximises the
+# undiscounted return it is scored on (a discount pays for arriving sooner). A strong
+# prior's failures are rare, so its
+# settings were chosen on 700 development seeds (``benchmarks/mcts.py --strong 700``).
 PLANNER = MCTSConfig(simulations=16, rollout_steps=0, leaf_value="value", gamma=0.99)
-TEMPERATURE = {"weak prior": 4.0, "DAgger": 0.5}
+PLANNERS = {"weak prior": dataclasses.replace(PLANNER, prior_temperature=4.0),
+            "DAgger": dataclasses.replace(PLANNER, prior_temperature=0.5, search_in_contact=False, gamma=1.0)}
 SELF_PLAY = SelfPlayConfig(generations=6, trained_temperature=1.0,   # a net trained on search is trusted as it is
-                           mcts=dataclasses.replace(PLANNER, prior_temperature=TEMPERATURE["weak prior"],
-                                                    root_noise=0.25))
+                           mcts=dataclasses.replace(PLANNERS["weak prior"], root_noise=0.25))
 
 
 def planner_fingerprint(prior: nn.Module, value: nn.Module | None, config: MCTSConfig) -> str:
@@ -700,8 +735,8 @@ def course_agent(name: str, load: Callable, progress: bool = True) -> dict:
         raise ValueError(f"lunarlab.mcts provides the agents 'mcts-dagger' and 'mcts-net', not {name!r}")
     if name == "mcts-dagger":
         prior = load("dagger", progress).policy
-        value, info = prior_value(prior, PLANNER.gamma)
-        config = dataclasses.replace(PLANNER, prior_temperature=TEMPERATURE["DAgger"])
+        config = PLANNERS["DAgger"]
+        value, info = prior_value(prior, config.gamma)
 
         def fly(seeds, perturbation=None):
             return planner_result(prior, "MCTS (DAgger prior)", seeds, config, perturbation, value=value)

@@ -31,6 +31,16 @@ def test_fast_scores_match_the_network():
     assert np.array_equal(fast_scores(fn)(obs), np.ones((7, 4)))
 
 
+def test_fast_scores_of_a_row_do_not_depend_on_the_rest_of_the_batch():
+    torch.manual_seed(0)
+    net = PolicyNet((256, 256)).eval()        # wide layers: one matrix product over the batch differed here
+    obs = np.random.default_rng(1).normal(size=(400, 8)).astype(np.float32)
+    scores = fast_scores(net)
+    whole = scores(obs)
+    for n in (1, 3, 16, 137, 399):
+        assert np.array_equal(np.concatenate([scores(obs[i:i + n]) for i in range(0, 400, n)]), whole), n
+
+
 def test_backup_adds_rewards_up_the_path_and_puct_prefers_the_prior_when_untried():
     root = Node(np.array([0.1, 0.6, 0.2, 0.1]))
     bounds = MinMax()
@@ -177,6 +187,22 @@ def test_fit_value_learns_returns_repeatably_and_warm_starts():
         assert np.allclose(warm(torch.as_tensor(obs))[:, 0].numpy(), pred, atol=1e-2)
     with pytest.raises(ValueError, match="as many targets"):
         fit_value(obs, target[:3])
+
+
+def test_without_search_in_contact_the_prior_flies_while_a_leg_touches():
+    net = small_net(2)
+    config = MCTSConfig(simulations=4, rollout_steps=3, search_in_contact=False)
+    out = plan_episodes(net, [5, 6], config, max_steps=400)
+    touching = np.concatenate([e.observations[:-1, 6:8].max(axis=1) > 0.5 for e in out.episodes])
+    visits = np.concatenate(out.visits)
+    actions = np.concatenate([e.actions for e in out.episodes])
+    greedy = scores_of(net, np.concatenate([e.observations[:-1] for e in out.episodes])).argmax(axis=1)
+    assert touching.any() and (~touching).any()
+    assert np.all(visits[touching].sum(axis=1) == 0) and np.all(visits[~touching].sum(axis=1) >= 4)   # + the kept subtree's
+    assert np.array_equal(actions[touching], greedy[touching])
+    assert out.simulations == 4 * int((~touching).sum())
+    with pytest.raises(ValueError, match="no visit target"):
+        visit_targets(visits)
 
 
 def test_parallel_planning_gives_the_same_episodes_as_one_process():

@@ -481,6 +481,37 @@ def gate_margins(diffs: Mapping[str, np.ndarray], near: float = 5.0, span: float
     return fig
 
 
+def rescued_flights(table, conditions: Sequence[str], allowed: float | None = None) -> plt.Figure:
+    """Left: per condition, a pilot's lost flights that one window of changed actions saved
+    and those it did not (``table``: :func:`lunarlab.rescue.rescue_table`), with the most
+    failures a bar allows as a line on the total; right: the step at which each was lost."""
+    saved = table.groupby("condition")["saved"].agg(["sum", "size"]).reindex(list(conditions), fill_value=0)
+    rows = [*conditions, "suite"]
+    n_saved = np.append(saved["sum"].to_numpy(), saved["sum"].sum())
+    n_lost = np.append(saved["size"].to_numpy(), saved["size"].sum())
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4.2), gridspec_kw={"width_ratios": [1.1, 1]})
+    y = np.arange(len(rows))[::-1]
+    ax.barh(y, n_lost - n_saved, color="#bbbbbb", label="not saved")
+    ax.barh(y, n_saved, left=n_lost - n_saved, color=color("self-play"), label="saved by one window")
+    if allowed is not None:
+        ax.plot([allowed, allowed], [y[-1] - 0.45, y[-1] + 0.45], color=NEUTRAL, lw=2.5,
+                label=f"the bar: at most {allowed:g} failures")
+    ax.set_yticks(y, rows)
+    ax.set_xlabel("lost flights")
+    ax.set_title("The expert's lost flights")
+    ax.legend(fontsize=9, loc="upper right")
+    shown = table.assign(kind=np.where(table["saved"], "saved", "not saved"))
+    sns.stripplot(data=shown, x="steps", y="condition", hue="kind", order=list(conditions), ax=ax2,
+                  palette={"saved": color("self-play"), "not saved": "#888888"}, jitter=0.25, size=4)
+    ax2.set_xscale("log")
+    ax2.set_xlabel("step at which the flight was lost (log scale)")
+    ax2.set_ylabel("")
+    ax2.set_title("When they were lost")
+    ax2.legend(fontsize=9, title=None)
+    fig.tight_layout()
+    return fig
+
+
 # ------------------------------------------------------------ chapter 8: every agent side by side
 
 def agent_bars(results: Sequence, report: Mapping[str, tuple[float, float]] | None = None) -> plt.Figure:

@@ -1,0 +1,119 @@
+"""How much room is there? The lost flights that one change of the pilot's actions saves.
+
+A pilot loses a flight (it crashes or hovers) under some condition of the
+robustness suite. Was the flight lost whatever the pilot did, or was a better
+flight there to be had? :func:`rescue` replays the same seed under the same
+condition (the seed fixes the terrain, the shoves, the wind and the engines'
+noise, so a replay is exact) with **one window** of the pilot's actions
+replaced: for steps ``start`` to ``start + length - 1`` the lander fires one
+fixed action, then the pilot flies on as before. It tries ``tries`` such
+windows, drawn at random before the pilot's failure (lengths 1 to
+``MAX_WINDOW`` steps). The flight is *saved* when one of them lands.
+
+Read the count as a lower bound on what is recoverable, with two cautions:
+
+* a flight no window saves may still be saved by a cleverer change;
+* a saved flight shows that a landing existed, not that a policy could find
+  it: the window was chosen knowing the seed's future (its wind, its shove),
+  which a pilot flying the world for the first time does not.
+
+:func:`rescue_table` does this for every lost flight of a pilot on some seeds
+under each condition of a suite, cached on disk by the pilot's fingerprint.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+from torch import nn
+
+from .envs import N_ACTIONS, Perturbation
+from .rollout import Agent, run_episode, run_episodes, scores_of
+
+MAX_WINDOW = 30   # steps: the longest window of replaced actions (0.6 s of flight)
+
+
+def with_window(agent: Agent, start: int, length: int, action: int) -> Agent:
+    """``agent``, except that steps ``start`` .. ``start + length - 1`` of the episode fire
+    ``action``. For one episode at a time: it counts the steps it is asked about."""
+    if not (isinstance(action, (int, np.integer)) and 0 <= action < N_ACTIONS):
+        raise ValueError(f"action must be one of 0..{N_ACTIONS - 1}, got {action!r}")
+    if start < 0 or length < 0:
+        raise ValueError(f"start and length must be >= 0, got {start} and {length}")
+    step = 0
+
+    def policy(obs):
+        nonlocal step
+        scores = scores_of(agent, obs)
+        if len(scores) != 1:
+            raise ValueError("with_window flies one episode at a time")
+        if start <= step < start + length:
+            scores = np.eye(N_ACTIONS, dtype=np.float32)[[int(action)]]
+        step += 1
+        return scores
+
+    return policy
+
+
+def rescue(agent: Agent, seed: int, condition: Perturbation | None, tries: int = 64,
+           rng: np.random.Generator | None = None) -> dict:
+    """``agent``'s flight on ``seed`` under ``condition``, and ``tries`` windows of replaced
+    actions: how many of them land, the best return, and the first window that landed."""
+    if tries < 1:
+        raise ValueError(f"tries must be >= 1, got {tries}")
+    rng = rng if rng is not None else np.random.default_rng(seed)
+    own = run_episode(agent, seed, perturbation=condition)
+    result = {"seed": int(seed), "outcome": own.outcome, "steps": len(own), "return": own.ret,
+              "tries": tries, "landed tries": 0, "best return": own.ret, "saved by": None}
+    for _ in range(tries):
+        start = int(rng.integers(0, max(len(own) - 1, 1)))
+        length, action = int(rng.integers(1, MAX_WINDOW + 1)), int(rng.integers(N_ACTIONS))
+        episode = run_episode(with_window(agent, start, length, action), seed, perturbation=condition)
+        result["best return"] = max(result["best return"], episode.ret)
+        if episode.outcome == "landed":
+            result["landed tries"] += 1
+            result["saved by"] = result["saved by"] or (start, length, action)
+    result["saved"] = result["landed tries"] > 0
+    return result
+
+
+def rescue_table(agent: nn.Module, seeds: Sequence[int], suite: Mapping[str, Perturbation],
+                 tries: int = 64) -> pd.DataFrame:
+    """One row per flight ``agent`` loses on ``seeds`` under each condition of ``suite``:
+    condition, seed, outcome, steps flown, and whether one window of ``tries`` saved it.
+    Cached by the agent's fingerprint, the seeds, the suite and ``tries``."""
+    import dataclasses
+
+    import lunarlab.rescue as this_module
+    from .artifacts import cached, fingerprint
+
+    seeds = [int(s) for s in seeds]
+
+    def build(_):
+        rows = []
+        for c, (name, condition) in enumerate(suite.items()):
+            lost = [e.seed for e in run_episodes(agent, seeds, condition) if e.outcome != "landed"]
+            rng = np.random.default_rng(c)
+            for seed in lost:
+                row = rescue(agent, seed, condition, tries, rng)
+                row["saved by"] = list(row["saved by"] or ())
+                rows.append({"condition": name, **row})
+        return {"rows": rows}
+
+    key = {"agent": fingerprint(agent), "seeds": seeds, "tries": tries,
+           "suite": {name: dataclasses.asdict(p) for name, p in suite.items()}}
+    rows = cached("rescue", key, build, code=[this_module])["rows"]
+    columns = ["condition", "seed", "outcome", "steps", "return", "tries", "landed tries", "best return",
+               "saved by", "saved"]
+    return pd.DataFrame(rows, columns=columns)
+
+
+def rescue_summary(table: pd.DataFrame, suite: Sequence[str]) -> pd.DataFrame:
+    """Per condition (in ``suite``'s order) and in total: lost flights, saved, not saved."""
+    counts = table.groupby("condition")["saved"].agg(lost="size", saved="sum").reindex(list(suite), fill_value=0)
+    counts["saved"] = counts["saved"].astype(int)
+    counts["not saved"] = counts["lost"] - counts["saved"]
+    counts.loc["suite"] = counts.sum()
+    return counts

@@ -1,0 +1,65 @@
+"""One window of changed actions: which lost flights it saves, and the table's bookkeeping."""
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from lunarlab import rescue
+from lunarlab.envs import DEV_SEEDS, ROBUSTNESS_SUITE
+from lunarlab.nets import PolicyNet
+from lunarlab.rollout import heuristic_policy, run_episode
+
+WIND = ROBUSTNESS_SUITE["wind 15, turbulence 1.5"]
+
+
+def test_a_window_replaces_exactly_its_steps():
+    own = run_episode(heuristic_policy, DEV_SEEDS[0])
+    changed = run_episode(rescue.with_window(heuristic_policy, 5, 3, 2), DEV_SEEDS[0])
+    assert np.array_equal(changed.actions[:5], own.actions[:5])
+    assert (changed.actions[5:8] == 2).all() and (own.actions[5:8] != 2).any()
+    untouched = run_episode(rescue.with_window(heuristic_policy, 5, 0, 0), DEV_SEEDS[0])
+    assert np.array_equal(untouched.actions, own.actions)
+
+
+def test_a_window_rejects_bad_arguments_and_batches():
+    with pytest.raises(ValueError, match="action"):
+        rescue.with_window(heuristic_policy, 0, 1, 4)
+    with pytest.raises(ValueError, match=">= 0"):
+        rescue.with_window(heuristic_policy, -1, 1, 0)
+    with pytest.raises(ValueError, match="one episode"):
+        rescue.with_window(heuristic_policy, 0, 1, 0)(np.zeros((2, 8), np.float32))
+    with pytest.raises(ValueError, match="tries"):
+        rescue.rescue(heuristic_policy, DEV_SEEDS[0], None, tries=0)
+
+
+def test_a_saved_flight_lands_when_replayed_with_its_window():
+    # the heuristic crashes this seed in strong wind; one of 8 windows lands it
+    seed = DEV_SEEDS[6]
+    result = rescue.rescue(heuristic_policy, seed, WIND, tries=8, rng=np.random.default_rng(0))
+    assert result["outcome"] == "crashed" and result["saved"] and result["landed tries"] >= 1
+    start, length, action = result["saved by"]
+    assert start < result["steps"] and 1 <= length <= rescue.MAX_WINDOW
+    replay = run_episode(rescue.with_window(heuristic_policy, start, length, action), seed, perturbation=WIND)
+    assert replay.outcome == "landed" and result["best return"] >= replay.ret > result["return"]
+
+
+def test_the_table_lists_only_lost_flights_and_is_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path))
+    torch.manual_seed(0)
+    net = PolicyNet().eval()     # an untrained pilot loses every flight
+    suite = {"push 3": ROBUSTNESS_SUITE["push 3"], "wind 15": WIND}
+    table = rescue.rescue_table(net, DEV_SEEDS[:3], suite, tries=2)
+    assert len(table) == 6 and set(table["condition"]) == set(suite)
+    assert (table["outcome"] != "landed").all() and (table["tries"] == 2).all()
+    monkeypatch.setattr(rescue, "rescue", lambda *a, **k: pytest.fail("the cached table was flown again"))
+    again = rescue.rescue_table(net, DEV_SEEDS[:3], suite, tries=2)
+    pd.testing.assert_frame_equal(table, again)
+
+
+def test_the_summary_counts_per_condition_and_in_total():
+    table = pd.DataFrame({"condition": ["a", "a", "b"], "saved": [True, False, True]})
+    room = rescue.rescue_summary(table, ["b", "c", "a"])
+    assert list(room.index) == ["b", "c", "a", "suite"]
+    assert room.loc["a"].tolist() == [2, 1, 1] and room.loc["c"].tolist() == [0, 0, 0]
+    assert room.loc["suite"].tolist() == [3, 2, 1]

@@ -35,26 +35,34 @@ from .rollout import Agent, run_episode, run_episodes, scores_of
 MAX_WINDOW = 30   # steps: the longest window of replaced actions (0.6 s of flight)
 
 
-def with_window(agent: Agent, start: int, length: int, action: int) -> Agent:
-    """``agent``, except that steps ``start`` .. ``start + length - 1`` of the episode fire
-    ``action``. For one episode at a time: it counts the steps it is asked about."""
-    if not (isinstance(action, (int, np.integer)) and 0 <= action < N_ACTIONS):
-        raise ValueError(f"action must be one of 0..{N_ACTIONS - 1}, got {action!r}")
-    if start < 0 or length < 0:
-        raise ValueError(f"start and length must be >= 0, got {start} and {length}")
+def with_actions(agent: Agent, start: int, actions) -> Agent:
+    """``agent``, except that from step ``start`` of the episode it fires ``actions`` in turn,
+    then flies on. For one episode at a time: it counts the steps it is asked about."""
+    actions = [int(a) for a in actions]
+    if any(not 0 <= a < N_ACTIONS for a in actions):
+        raise ValueError(f"actions must be in 0..{N_ACTIONS - 1}, got {actions}")
+    if start < 0:
+        raise ValueError(f"start must be >= 0, got {start}")
     step = 0
 
     def policy(obs):
         nonlocal step
         scores = scores_of(agent, obs)
         if len(scores) != 1:
-            raise ValueError("with_window flies one episode at a time")
-        if start <= step < start + length:
-            scores = np.eye(N_ACTIONS, dtype=np.float32)[[int(action)]]
+            raise ValueError("a changed pilot flies one episode at a time")
+        if start <= step < start + len(actions):
+            scores = np.eye(N_ACTIONS, dtype=np.float32)[[actions[step - start]]]
         step += 1
         return scores
 
     return policy
+
+
+def with_window(agent: Agent, start: int, length: int, action: int) -> Agent:
+    """``agent``, except that steps ``start`` .. ``start + length - 1`` fire ``action``."""
+    if length < 0:
+        raise ValueError(f"length must be >= 0, got {length}")
+    return with_actions(agent, start, [action] * length)
 
 
 def rescue(agent: Agent, seed: int, condition: Perturbation | None, tries: int = 64,

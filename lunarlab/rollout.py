@@ -95,14 +95,17 @@ def random_policy(seed: int = 0) -> Agent:
     return lambda obs: rng.random((len(obs), N_ACTIONS))
 
 
-def run_episodes(agent: Agent, seeds: Sequence[int], perturbation: Perturbation | Mapping | None = None,
+def run_episodes(agent: Agent, seeds: Sequence[int],
+                 perturbation: Perturbation | Mapping | None | Sequence[Perturbation | Mapping | None] = None,
                  epsilon: float = 0.0, rng: np.random.Generator | None = None,
                  max_steps: int = MAX_STEPS) -> list[Episode]:
     """Run one episode per seed, all in lockstep, and return them in seed order.
 
-    ``epsilon`` > 0 replaces the greedy action by a uniformly random one with
-    that probability (drawn from ``rng``). Episodes end when the environment
-    terminates them or after ``max_steps`` steps (LunarLander's limit is 1000).
+    ``perturbation`` is one condition for every episode, or a list (or tuple)
+    of them, one per seed. ``epsilon`` > 0 replaces the greedy action by a
+    uniformly random one with that probability (drawn from ``rng``). Episodes
+    end when the environment terminates them or after ``max_steps`` steps
+    (LunarLander's limit is 1000).
     """
     seeds = [int(s) for s in seeds]
     if not seeds:
@@ -112,7 +115,10 @@ def run_episodes(agent: Agent, seeds: Sequence[int], perturbation: Perturbation 
         raise ValueError(f"epsilon must lie in [0, 1], got {epsilon}")
     if epsilon > 0 and rng is None:
         raise ValueError("epsilon > 0 needs an rng (np.random.Generator) so that runs repeat")
-    envs = [make_env(perturbation) for _ in seeds]
+    conditions = list(perturbation) if isinstance(perturbation, (list, tuple)) else [perturbation] * len(seeds)
+    if len(conditions) != len(seeds):
+        raise ValueError(f"need one perturbation per seed: {len(seeds)} seeds, {len(conditions)} perturbations")
+    envs = [make_env(p) for p in conditions]
     obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds)])
     trace = [{"obs": [o.copy()], "act": [], "rew": [], "term": False, "trunc": False} for o in obs]
     active = list(range(len(seeds)))

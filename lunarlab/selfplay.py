@@ -49,12 +49,11 @@ from torch import nn
 
 from . import envs as _envs
 from .dqn import NStepWriter, ReplayBuffer, double_dqn_target
-from .envs import (DEV_SEEDS, MAX_STEPS, N_ACTIONS, TRAIN_SEED_LIMIT, VALIDATION_SEEDS, Perturbation,
-                   check_seeds_allowed, make_env)
+from .envs import DEV_SEEDS, N_ACTIONS, TRAIN_SEED_LIMIT, VALIDATION_SEEDS, Perturbation, make_env
 from .imitation import demonstrations
 from .nets import PolicyNet
 from .progress import progress_bar
-from .rollout import scores_of
+from .rollout import run_episodes
 
 OPPONENT_SELECTION = ("pfsp", "uniform", "last")
 CONDITION_KINDS = ("nominal", "wind", "gravity", "push")
@@ -238,29 +237,12 @@ def load_agent(state_dict: dict) -> SelfPlayNet:
 # ------------------------------------------------------------ matches
 
 def play(agent, seeds: Sequence[int], conditions: Sequence[Perturbation]) -> np.ndarray:
-    """Greedy returns of ``agent``, one episode per (seed, condition) pair, all in lockstep."""
+    """Greedy returns of ``agent``, one episode per (seed, condition) pair, all in lockstep.
+    Each return is summed in step order, as the learner sums its own."""
     if len(seeds) != len(conditions) or not len(seeds):
         raise ValueError(f"need as many conditions as seeds (and at least one), got "
                          f"{len(seeds)} seeds and {len(conditions)} conditions")
-    check_seeds_allowed(seeds)
-    envs = [make_env(c) for c in conditions]
-    obs = np.stack([env.reset(seed=int(s))[0] for env, s in zip(envs, seeds)])
-    returns = np.zeros(len(seeds))
-    active = list(range(len(seeds)))
-    for _ in range(MAX_STEPS):
-        actions = scores_of(agent, obs[active]).argmax(axis=1)
-        still = []
-        for i, a in zip(active, actions):
-            obs[i], r, term, trunc, _ = envs[i].step(int(a))
-            returns[i] += r
-            if not (term or trunc):
-                still.append(i)
-        active = still
-        if not active:
-            break
-    for env in envs:
-        env.close()
-    return returns
+    return np.array([sum(e.rewards.tolist(), 0.0) for e in run_episodes(agent, seeds, list(conditions))])
 
 
 def beats(returns_a: np.ndarray, returns_b: np.ndarray) -> np.ndarray:

@@ -47,3 +47,17 @@ def test_dqn_ablation_path_never_touches_eval_seeds(reset_seeds):
 def test_dagger_benchmark_scores_on_dev_seeds():
     bench = load_benchmark("dagger_students")
     assert set(bench.score_seeds(5)) <= set(DEV_SEEDS)
+
+
+def test_rescue_search_flies_only_the_dev_seed_it_is_given(reset_seeds):
+    import numpy as np
+
+    from lunarlab.envs import ROBUSTNESS_SUITE
+    from lunarlab.rollout import heuristic_policy
+
+    bench = load_benchmark("rescue")
+    found = bench.sequence_search(heuristic_policy, DEV_SEEDS[3], ROBUSTNESS_SUITE["push 3"], horizon=5,
+                                  population=4, rounds=2, rng=np.random.default_rng(0))
+    assert set(found) == {"saved", "round", "best return"} and 1 <= found["round"] <= 2
+    used = {s for s in reset_seeds if s is not None}
+    assert used == {DEV_SEEDS[3]}

@@ -111,3 +111,17 @@ def test_policy_net_shape_and_errors():
     assert [m.out_features for m in net.body if isinstance(m, torch.nn.Linear)] == [128, 128, 4]
     with pytest.raises(ValueError, match="positive"):
         PolicyNet(hidden=(128, 0))
+
+
+def test_run_episodes_takes_one_perturbation_per_seed():
+    from lunarlab.envs import DEV_SEEDS
+
+    seeds = DEV_SEEDS[:2]
+    windy, heavy = Perturbation(wind_power=15.0, turbulence_power=1.5), Perturbation(gravity=-11.5)
+    mixed = run_episodes(heuristic_policy, seeds, [windy, heavy])
+    alone = [run_episodes(heuristic_policy, [s], p)[0] for s, p in zip(seeds, [windy, heavy])]
+    for a, b in zip(mixed, alone):
+        assert np.array_equal(a.observations, b.observations) and np.array_equal(a.rewards, b.rewards)
+    assert not np.array_equal(mixed[0].observations[:50], run_episodes(heuristic_policy, seeds[:1])[0].observations[:50])
+    with pytest.raises(ValueError, match="one perturbation per seed"):
+        run_episodes(heuristic_policy, seeds, [windy])

@@ -20,13 +20,17 @@ def test_a_window_replaces_exactly_its_steps():
     assert (changed.actions[5:8] == 2).all() and (own.actions[5:8] != 2).any()
     untouched = run_episode(rescue.with_window(heuristic_policy, 5, 0, 0), DEV_SEEDS[0])
     assert np.array_equal(untouched.actions, own.actions)
+    opening = run_episode(rescue.with_actions(heuristic_policy, 0, [1, 3, 2]), DEV_SEEDS[0])
+    assert opening.actions[:3].tolist() == [1, 3, 2]
 
 
 def test_a_window_rejects_bad_arguments_and_batches():
-    with pytest.raises(ValueError, match="action"):
+    with pytest.raises(ValueError, match="actions"):
         rescue.with_window(heuristic_policy, 0, 1, 4)
     with pytest.raises(ValueError, match=">= 0"):
         rescue.with_window(heuristic_policy, -1, 1, 0)
+    with pytest.raises(ValueError, match=">= 0"):
+        rescue.with_window(heuristic_policy, 0, -1, 0)
     with pytest.raises(ValueError, match="one episode"):
         rescue.with_window(heuristic_policy, 0, 1, 0)(np.zeros((2, 8), np.float32))
     with pytest.raises(ValueError, match="tries"):

@@ -1,0 +1,97 @@
+"""How much room the robustness suite leaves: the expert's lost flights that a change of actions saves.
+
+    OMP_NUM_THREADS=1 python benchmarks/rescue.py                  # 100 dev seeds, the chapter's table, then the search
+    OMP_NUM_THREADS=1 python benchmarks/rescue.py --population 512 --rounds 6
+
+First the table of chapter 6 (:func:`lunarlab.rescue.rescue_table`, cached):
+each flight the expert loses on development seeds under a suite condition,
+replayed with one window of changed actions. Then a wider search for the
+flights no window saved: a cross-entropy search over whole sequences of the
+first ``--horizon`` actions (open loop; the expert flies on after them).
+Each round draws ``--population`` sequences from per-step action
+probabilities (the first round uniform, plus the expert's own opening), keeps
+the best tenth by return and moves the probabilities toward them. A flight is
+saved when one sequence lands. Prints one JSON line per condition and one for
+the suite: lost flights, saved by one window, saved by the search, neither.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+import lunarlab  # noqa: F401  (one torch thread)
+from lunarlab import agents, rescue
+from lunarlab.envs import N_ACTIONS, ROBUSTNESS_SUITE, dev_seeds, eval_seeds_locked
+from lunarlab.progress import progress_bar
+from lunarlab.rollout import run_episode
+
+
+def sequence_search(pilot, seed: int, condition, horizon: int, population: int, rounds: int,
+                    rng: np.random.Generator) -> dict:
+    """Cross-entropy search over the first ``horizon`` actions of one flight (then ``pilot``)."""
+    own = run_episode(pilot, seed, perturbation=condition)
+    probs = np.full((horizon, N_ACTIONS), 1.0 / N_ACTIONS)
+    best = own.ret
+    for r in range(rounds):
+        seqs = np.stack([[rng.choice(N_ACTIONS, p=p) for p in probs] for _ in range(population)])
+        if r == 0:
+            seqs[0] = np.resize(own.actions[:horizon], horizon)
+        returns = np.empty(population)
+        for i, seq in enumerate(seqs):
+            episode = run_episode(rescue.with_actions(pilot, 0, seq), seed, perturbation=condition)
+            if episode.outcome == "landed":
+                return {"saved": True, "round": r + 1, "best return": episode.ret}
+            returns[i] = episode.ret
+        best = max(best, returns.max())
+        elite = seqs[np.argsort(returns)[-max(population // 10, 1):]]
+        counts = np.stack([np.bincount(elite[:, t], minlength=N_ACTIONS) for t in range(horizon)])
+        probs = 0.7 * counts / len(elite) + 0.3 * probs
+    return {"saved": False, "round": rounds, "best return": float(best)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, default=100, help="development seeds (default 100, as chapter 6)")
+    parser.add_argument("--tries", type=int, default=64, help="windows per lost flight (default 64, as chapter 6)")
+    parser.add_argument("--horizon", type=int, default=60, help="actions searched from the start (default 60)")
+    parser.add_argument("--population", type=int, default=256, help="sequences per round (default 256)")
+    parser.add_argument("--rounds", type=int, default=4, help="rounds of the search (default 4)")
+    args = parser.parse_args()
+
+    with eval_seeds_locked():
+        expert = agents.load("expert").policy
+        t0 = time.perf_counter()
+        table = rescue.rescue_table(expert, dev_seeds(args.seeds), ROBUSTNESS_SUITE, tries=args.tries)
+        window_minutes = (time.perf_counter() - t0) / 60
+        rng = np.random.default_rng(0)
+        searched = table[~table["saved"]]
+        found = {}
+        t0 = time.perf_counter()
+        for row in progress_bar(list(searched.itertuples()), desc="sequence search", unit="flight"):
+            found[(row.condition, row.seed)] = sequence_search(
+                expert, row.seed, ROBUSTNESS_SUITE[row.condition], args.horizon, args.population, args.rounds, rng)
+        search_minutes = (time.perf_counter() - t0) / 60
+
+    table["saved by search"] = [found.get((c, s), {"saved": False})["saved"]
+                                for c, s in zip(table["condition"], table["seed"])]
+    for name in [*ROBUSTNESS_SUITE, "suite"]:
+        rows = table if name == "suite" else table[table["condition"] == name]
+        line = {"condition": name, "lost": len(rows), "saved by one window": int(rows["saved"].sum()),
+                "saved by the search": int(rows["saved by search"].sum()),
+                "neither": int((~rows["saved"] & ~rows["saved by search"]).sum()),
+                "median step lost, neither": (float(rows.loc[~rows["saved"] & ~rows["saved by search"], "steps"]
+                                                    .median()) if len(rows) else None)}
+        if name == "suite":
+            line.update({"dev seeds": args.seeds, "windows per flight": args.tries,
+                         "search": f"{args.rounds} rounds x {args.population} sequences of {args.horizon} actions",
+                         "minutes (windows, cached after the first run)": round(window_minutes, 1),
+                         "minutes (search)": round(search_minutes, 1)})
+        print(json.dumps(line), flush=True)
+
+
+if __name__ == "__main__":
+    main()

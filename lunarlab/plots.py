@@ -481,14 +481,14 @@ def gate_margins(diffs: Mapping[str, np.ndarray], near: float = 5.0, span: float
     return fig
 
 
-def rescued_flights(table, conditions: Sequence[str], allowed: float | None = None) -> plt.Figure:
+def rescued_flights(table, summary, allowed: float | None = None) -> plt.Figure:
     """Left: per condition, a pilot's lost flights that one window of changed actions saved
-    and those it did not (``table``: :func:`lunarlab.rescue.rescue_table`), with the most
-    failures a bar allows as a line on the total; right: the step at which each was lost."""
-    saved = table.groupby("condition")["saved"].agg(["sum", "size"]).reindex(list(conditions), fill_value=0)
-    rows = [*conditions, "suite"]
-    n_saved = np.append(saved["sum"].to_numpy(), saved["sum"].sum())
-    n_lost = np.append(saved["size"].to_numpy(), saved["size"].sum())
+    and those it did not (``summary``: :func:`lunarlab.rescue.rescue_summary`, its last row
+    the suite), with the most failures a bar allows as a line on the total; right: the step
+    at which each flight of ``table`` (:func:`lunarlab.rescue.rescue_table`) was lost."""
+    rows = list(summary.index)
+    conditions = rows[:-1]
+    n_saved, n_lost = summary["saved"].to_numpy(), summary["lost"].to_numpy()
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4.2), gridspec_kw={"width_ratios": [1.1, 1]})
     y = np.arange(len(rows))[::-1]
     ax.barh(y, n_lost - n_saved, color="#bbbbbb", label="not saved")

@@ -24,3 +24,15 @@ def test_figures_draw():
     fig = plots.horizon_sweep([50, 100], costs, bounds={"a": np.array([10.0, 40.0])})
     labels = fig.axes[0].get_legend_handles_labels()[1]
     assert "a" in labels and any("0 drawn at 0.01" in x for x in labels)
+
+
+def test_rescued_flights_draws_the_summary_it_is_given():
+    import pandas as pd
+
+    from lunarlab import rescue
+
+    table = pd.DataFrame({"condition": ["a", "a", "b"], "saved": [True, False, True], "steps": [40, 300, 120]})
+    room = rescue.rescue_summary(table, ["a", "b"])
+    fig = plots.rescued_flights(table, room, allowed=1)
+    widths = [p.get_width() for p in fig.axes[0].patches]
+    assert widths == [1, 0, 1, 1, 1, 2]     # not saved (a, b, suite), then saved (a, b, suite)

@@ -12,7 +12,10 @@ the suite's mean paired difference to the start and to the expert (with the
 bootstrap 95% CI), failures (crashed + hovered) summed over the suite, the
 nominal difference to the start and the nominal failures, the training
 minutes, how many candidates the gate accepted (and each one's share of gate
-seeds won), and whether the issue's bar holds:
+seeds won), where the candidates in the league lose their points on the gate's
+nearly tied pairs (chapter 6: the return and the main engine's fuel, candidate
+minus start, and how many steps later a leg first touches), and whether the
+issue's bar holds:
 
 * suite: >= +20 against both the start and the expert with the CI above 0,
   and at most half the expert's failures;
@@ -26,14 +29,14 @@ import dataclasses
 import json
 
 import lunarlab  # noqa: F401  (one torch thread)
-from lunarlab import agents
+from lunarlab import agents, gate
 from lunarlab.dqn import load_expert
 from lunarlab.envs import dev_seeds, eval_seeds_locked
 from lunarlab.evaluate import compare, evaluate, evaluate_suite
 from lunarlab.selfplay import ABLATIONS, SelfPlayConfig, load_selfplay
 
 
-def bar_row(name: str, agent, refs: dict, seeds, history: dict) -> dict:
+def bar_row(name: str, agent, refs: dict, seeds, history: dict, league: list) -> dict:
     """Score ``agent`` and compare it with the start and the expert, seed by seed."""
     minutes = history["wall_seconds"] / 60
     suite = evaluate_suite(agent, name, seeds)
@@ -53,7 +56,17 @@ def bar_row(name: str, agent, refs: dict, seeds, history: dict) -> dict:
             "suite mean": round(sum(r.mean for r in suite.values()) / len(suite), 1),
             "minutes": round(minutes, 2), "accepted": int(sum(history["accepted"][1:])),
             "gate shares": [round(x, 2) for x in history["gate_share"][1:]],
+            **near_ties(league),
             "suite bar": suite_ok, "nominal bar": nominal_ok}
+
+
+def near_ties(league: list) -> dict:
+    """The league's candidates against its first member (the start) on the gate's nearly tied pairs."""
+    if len(league) < 2:
+        return {"near ties": "no candidate joined"}
+    pooled = gate.near_tie_costs(gate.gate_flights(league[0], league[1:])).loc["all candidates"]
+    return {"near ties: return": round(pooled["return"], 2), "main engine": round(pooled["main engine"], 2),
+            "touchdown steps later": round(pooled["touchdown step"], 1)}
 
 
 def main() -> None:
@@ -85,15 +98,15 @@ def run(args) -> None:
     label = "self-play" if args.base == "issue" else "self-play without gate"
     for seed in args.seeds:
         cfg = dataclasses.replace(base, seed=seed)
-        agent, history, _ = load_selfplay(start, expert, cfg, progress=True)
-        print(json.dumps(bar_row(f"{label} seed {seed}", agent, refs, seeds, history)),
+        agent, history, league = load_selfplay(start, expert, cfg, progress=True)
+        print(json.dumps(bar_row(f"{label} seed {seed}", agent, refs, seeds, history, league)),
               flush=True)
     if args.ablations is not None:
         for component in args.ablations or list(ABLATIONS):
             cfg = dataclasses.replace(base.without(component), seed=args.seeds[0])
-            agent, history, _ = load_selfplay(start, expert, cfg, progress=True)
+            agent, history, league = load_selfplay(start, expert, cfg, progress=True)
             print(json.dumps(bar_row(f"{label}, no {component} (seed {args.seeds[0]})", agent, refs, seeds,
-                                     history)), flush=True)
+                                     history, league)), flush=True)
 
 
 if __name__ == "__main__":

@@ -49,9 +49,41 @@ def test_gate_returns_fly_the_same_episodes_and_are_cached(tmp_path, monkeypatch
     for kind in selfplay.CONDITION_KINDS:
         assert r[kind].shape == (3, 3)
         assert np.array_equal(r[kind][0], r[kind][1])   # the same net on the same episodes: exact ties
-    assert len(list(tmp_path.glob("gate-returns-*.pt"))) == 1
+    assert len(list(tmp_path.glob("gate-flights-*.pt"))) == 1
     again = gate.gate_returns(champion, [champion, cand], seeds)
     assert all(np.array_equal(r[k], again[k]) for k in r)
+    assert np.array_equal(r["push"][2], selfplay.play(cand, seeds, gate.gate_conditions("push", 3)))
+
+
+def test_gate_flights_keep_outcomes_touchdowns_and_reward_parts(tmp_path, monkeypatch):
+    monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path))
+    champion, cand = nets(2, seed=1)
+    flights = gate.gate_flights(champion, [cand], selfplay.GATE_SEEDS[:3])
+    for f in flights.values():
+        assert set(f) == set(gate.FLIGHT_FIELDS) and all(a.shape == (2, 3) for a in f.values())
+        parts = sum(f[p] for p in gate.REWARD_PARTS)
+        assert np.allclose(parts, f["return"], atol=1e-3)          # the parts add up to the return
+        assert set(np.unique(f["landed"])) <= {0.0, 1.0}
+        assert ((f["touchdown step"] == -1) | (f["touchdown step"] >= 0)).all()
+        assert (f["main engine"] <= 0).all() and (f["side engines"] <= 0).all()
+
+
+def test_near_tie_costs_average_only_pairs_that_both_land_nearly_tied():
+    base = {f: np.zeros((2, 4)) for f in gate.FLIGHT_FIELDS}
+    base["landed"][:] = 1.0
+    base["landed"][1, 3] = 0.0                                   # seed 3: the candidate did not land
+    base["return"][1] = [-1.0, -3.0, 40.0, 0.5]                  # seed 2: not a near-tie
+    base["main engine"][1] = [-0.6, -0.9, 30.0, 0.0]
+    base["touchdown step"][1] = [4.0, 6.0, -50.0, 0.0]
+    table = gate.near_tie_costs({"nominal": base}, ["cand"], near=5.0)
+    row = table.loc["cand"]
+    assert list(table.index) == ["cand", "all candidates"]
+    assert table.loc["all candidates"].equals(row)               # one candidate: the pool is its own pairs
+    assert row["pairs"] == 2
+    assert row["return"] == pytest.approx(-2.0) and row["main engine"] == pytest.approx(-0.75)
+    assert row["touchdown step"] == pytest.approx(5.0) and row["distance"] == 0.0
+    with pytest.raises(ValueError, match="names"):
+        gate.near_tie_costs({"nominal": base}, ["a", "b"])
 
 
 def test_scored_labels_results_and_caches_them(tmp_path, monkeypatch):

@@ -61,3 +61,17 @@ def test_rescue_search_flies_only_the_dev_seed_it_is_given(reset_seeds):
     assert set(found) == {"saved", "round", "best return"} and 1 <= found["round"] <= 2
     used = {s for s in reset_seeds if s is not None}
     assert used == {DEV_SEEDS[3]}
+
+
+def test_selfplay_benchmark_reads_near_ties_on_the_gate_seeds_only(reset_seeds):
+    import torch
+    from lunarlab.nets import PolicyNet
+    from lunarlab.selfplay import GATE_SEEDS
+
+    bench = load_benchmark("selfplay")
+    torch.manual_seed(0)
+    start, cand = PolicyNet().eval(), PolicyNet().eval()
+    assert bench.near_ties([start]) == {"near ties": "no candidate joined"}
+    row = bench.near_ties([start, cand])
+    assert set(row) == {"near ties: return", "main engine", "touchdown steps later"}
+    assert reset_seeds and set(reset_seeds) <= set(GATE_SEEDS)

@@ -4,6 +4,7 @@
     OMP_NUM_THREADS=1 python benchmarks/selfplay.py --seeds 0 --ablations   # + every ablation row, seed 0
     OMP_NUM_THREADS=1 python benchmarks/selfplay.py --seeds 0 --ablations "kl and gate" "td loss"
     OMP_NUM_THREADS=1 python benchmarks/selfplay.py --seeds 0 --base no-gate --ablations   # rows without the gate
+    OMP_NUM_THREADS=1 python benchmarks/selfplay.py --seeds 0 --set reset_on_reject=False   # any field changed
 
 Every agent starts from chapter 5's DAgger student and is scored on development
 seeds (``DEV_SEEDS``, 100 by default) under every condition of the robustness
@@ -25,6 +26,7 @@ issue's bar holds:
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import json
 
@@ -69,6 +71,21 @@ def near_ties(league: list) -> dict:
             "touchdown steps later": round(pooled["touchdown step"], 1)}
 
 
+def changed_fields(assignments: list[str]) -> dict:
+    """``["reset_on_reject=False", "safety_cost=0.0"]`` -> ``{"reset_on_reject": False, "safety_cost": 0.0}``."""
+    fields = {f.name for f in dataclasses.fields(SelfPlayConfig)}
+    out = {}
+    for a in assignments:
+        name, sep, value = a.partition("=")
+        if not sep or name not in fields:
+            raise SystemExit(f"--set takes FIELD=VALUE with FIELD one of SelfPlayConfig's fields, got {a!r}")
+        try:
+            out[name] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            raise SystemExit(f"--set {name}: {value!r} is not a Python literal (e.g. False, 0.0, 3)") from None
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="self-play training seeds")
@@ -78,6 +95,9 @@ def main() -> None:
     parser.add_argument("--base", choices=("issue", "no-gate"), default="issue",
                         help="the recipe the rows start from: the issue's (gated), or the same without the gate "
                              "(with the gate on, a row whose candidates are all refused is the start again)")
+    parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
+                        help="change fields of the base recipe, e.g. reset_on_reject=False safety_cost=0.0 "
+                             "(values are Python literals; SelfPlayConfig checks them)")
     args = parser.parse_args()
     with eval_seeds_locked():
         run(args)
@@ -96,6 +116,9 @@ def run(args) -> None:
                           "per condition": {c: round(r.mean, 1) for c, r in suite.items()}}), flush=True)
     base = SelfPlayConfig() if args.base == "issue" else SelfPlayConfig().without("gate")
     label = "self-play" if args.base == "issue" else "self-play without gate"
+    if args.set:
+        base = dataclasses.replace(base, **changed_fields(args.set))
+        label += f" ({', '.join(args.set)})"
     for seed in args.seeds:
         cfg = dataclasses.replace(base, seed=seed)
         agent, history, league = load_selfplay(start, expert, cfg, progress=True)

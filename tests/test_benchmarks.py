@@ -75,3 +75,12 @@ def test_selfplay_benchmark_reads_near_ties_on_the_gate_seeds_only(reset_seeds):
     row = bench.near_ties([start, cand])
     assert set(row) == {"near ties: return", "main engine", "touchdown steps later"}
     assert reset_seeds and set(reset_seeds) <= set(GATE_SEEDS)
+
+
+def test_selfplay_benchmark_set_changes_fields_and_rejects_bad_ones():
+    bench = load_benchmark("selfplay")
+    assert bench.changed_fields(["reset_on_reject=False", "safety_cost=0.0"]) == {"reset_on_reject": False,
+                                                                                  "safety_cost": 0.0}
+    for bad in (["reset_on_reject"], ["no_such_field=1"], ["safety_cost=zero"]):
+        with pytest.raises(SystemExit):
+            bench.changed_fields(bad)

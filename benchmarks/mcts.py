@@ -25,8 +25,9 @@ Prints, one JSON line each:
   (``--temperatures``; ``--contact``: search while a leg touches, or let the
   prior fly then; ``--gammas``: the discount of the search and of the value it
   learns): mean, failures, the paired difference to DAgger alone, how often
-  the search overrode the prior's own greedy action, and how many steps were
-  searched. Failures of a strong prior are rare, so this is the row that needs
+  the search overrode the prior's own greedy action, how many steps were
+  searched, and how often the issue's test on 100 held-out seeds (the paired
+  CI's lower bound above -5) would pass on 100 seeds drawn from these. Failures of a strong prior are rare, so this is the row that needs
   hundreds of seeds; ``mcts.PLANNERS["DAgger"]`` was chosen from it, one
   setting at a time (the commands above).
 Everything runs with the evaluation seeds locked; planner runs are cached
@@ -40,12 +41,13 @@ import dataclasses
 import json
 import time
 
+import numpy as np
 
 import lunarlab  # noqa: F401  (one torch thread)
 from lunarlab import agents
 from lunarlab.dqn import load_expert
 from lunarlab.envs import DEV_SEEDS, dev_seeds, eval_seeds_locked, make_env
-from lunarlab.evaluate import compare, evaluate
+from lunarlab.evaluate import bootstrap_ci, compare, evaluate
 from lunarlab.mcts import PLANNERS, MCTSConfig, overrides, planner_result, prior_value, weak_prior
 from lunarlab.simulator import Simulator, restore, snapshot
 
@@ -104,6 +106,24 @@ def run(args) -> None:
         strong_rows(args)
 
 
+def bar_pass_rate(diff: np.ndarray, seeds: int = 100, draws: int = 1000, floor: float = -5.0) -> float:
+    """Share of ``draws`` random ``seeds``-seed subsets of the paired differences whose
+    bootstrap 95% CI has its lower bound above ``floor``: how often the strong-prior bar
+    would pass on that many seeds like these."""
+    if len(diff) <= seeds:
+        raise ValueError(f"need more than {seeds} paired differences, got {len(diff)}")
+    rng = np.random.default_rng(0)
+    return float(np.mean([bootstrap_ci(diff[rng.choice(len(diff), seeds, replace=False)])[0] > floor
+                          for _ in range(draws)]))
+
+
+def passes(diff: np.ndarray) -> dict:
+    """The bar's pass rate on 100 seeds, where there are more than 100 to draw from."""
+    if len(diff) <= 100:
+        return {}
+    return {"bar passes on 100 of these seeds": f"{100 * bar_pass_rate(diff):.1f}% of 1000 draws"}
+
+
 def strong_rows(args) -> None:
     """The DAgger planner, each setting as given, on development seeds 200, 201, ... (no other row's)."""
     if not 0 < args.strong <= len(DEV_SEEDS) - 200:
@@ -128,6 +148,7 @@ def strong_rows(args) -> None:
                                   **r.row(), "vs DAgger alone": str(compare(r, alone)),
                                   "overrode the prior": f"{100 * overrode:.1f}% of steps",
                                   "searched": f"{100 * searched:.0f}% of steps",
+                                  **passes(r.returns - alone.returns),
                                   "decisions/s": round(rec["decisions"] / rec["seconds"], 1)}), flush=True)
 
 

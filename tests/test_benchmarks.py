@@ -84,3 +84,16 @@ def test_selfplay_benchmark_set_changes_fields_and_rejects_bad_ones():
     for bad in (["reset_on_reject"], ["no_such_field=1"], ["safety_cost=zero"]):
         with pytest.raises(SystemExit):
             bench.changed_fields(bad)
+
+
+def test_mcts_bar_pass_rate_counts_draws_whose_lower_bound_clears_the_floor():
+    import numpy as np
+
+    bench = load_benchmark("mcts")
+    harmless = np.zeros(300)
+    assert bench.bar_pass_rate(harmless, draws=20) == 1.0
+    lossy = np.r_[np.zeros(280), np.full(20, -500.0)]          # 1 in 15 flights lost: a draw holds ~7
+    assert bench.bar_pass_rate(lossy, draws=20) == 0.0
+    assert bench.passes(harmless[:100]) == {}
+    with pytest.raises(ValueError, match="more than 100"):
+        bench.bar_pass_rate(harmless[:100])

@@ -26,9 +26,10 @@ Prints, one JSON line each:
   prior fly then; ``--gammas``: the discount of the search and of the value it
   learns): mean, failures, the paired difference to DAgger alone, how often
   the search overrode the prior's own greedy action, how many steps were
-  searched, and how often the issue's test on 100 held-out seeds (the paired
-  CI's lower bound above -5) would pass on 100 seeds drawn from these. Failures of a strong prior are rare, so this is the row that needs
-  hundreds of seeds; ``mcts.PLANNERS["DAgger"]`` was chosen from it, one
+  searched, and (given more than 100 seeds) how often the issue's test on 100
+  held-out seeds, the paired CI's lower bound above -5, would pass on 100
+  seeds drawn from these. Failures of a strong prior are rare, so this is the
+  row that needs hundreds of seeds; ``mcts.PLANNERS["DAgger"]`` was chosen from it, one
   setting at a time (the commands above).
 Everything runs with the evaluation seeds locked; planner runs are cached
 artifacts (the chapter reuses those with the same configuration).
@@ -117,13 +118,6 @@ def bar_pass_rate(diff: np.ndarray, seeds: int = 100, draws: int = 1000, floor: 
                           for _ in range(draws)]))
 
 
-def passes(diff: np.ndarray) -> dict:
-    """The bar's pass rate on 100 seeds, where there are more than 100 to draw from."""
-    if len(diff) <= 100:
-        return {}
-    return {"bar passes on 100 of these seeds": f"{100 * bar_pass_rate(diff):.1f}% of 1000 draws"}
-
-
 def strong_rows(args) -> None:
     """The DAgger planner, each setting as given, on development seeds 200, 201, ... (no other row's)."""
     if not 0 < args.strong <= len(DEV_SEEDS) - 200:
@@ -143,12 +137,15 @@ def strong_rows(args) -> None:
                 r, rec = planner_result(dagger, "MCTS, DAgger prior", seeds, config, value=value)
                 overrode = sum(len(overrides(dagger, e)) for e in rec["episodes"]) / rec["decisions"]
                 searched = rec["simulations"] / config.simulations / rec["decisions"]
+                diff = r.returns - alone.returns
+                passes = ({"bar passes on 100 of these seeds": f"{100 * bar_pass_rate(diff):.1f}% of 1000 draws"}
+                          if len(diff) > 100 else {})
                 print(json.dumps({"DAgger prior, T": t, "gamma": gamma,
                                   "while a leg touches": "search" if search_in_contact else "prior",
                                   **r.row(), "vs DAgger alone": str(compare(r, alone)),
                                   "overrode the prior": f"{100 * overrode:.1f}% of steps",
                                   "searched": f"{100 * searched:.0f}% of steps",
-                                  **passes(r.returns - alone.returns),
+                                  **passes,
                                   "decisions/s": round(rec["decisions"] / rec["seconds"], 1)}), flush=True)
 
 

@@ -94,6 +94,5 @@ def test_mcts_bar_pass_rate_counts_draws_whose_lower_bound_clears_the_floor():
     assert bench.bar_pass_rate(harmless, draws=20) == 1.0
     lossy = np.r_[np.zeros(280), np.full(20, -500.0)]          # 1 in 15 flights lost: a draw holds ~7
     assert bench.bar_pass_rate(lossy, draws=20) == 0.0
-    assert bench.passes(harmless[:100]) == {}
     with pytest.raises(ValueError, match="more than 100"):
         bench.bar_pass_rate(harmless[:100])

@@ -1,6 +1,7 @@
 """Benchmarks tune on development seeds: their ablation path never flies an evaluation seed."""
 
 import importlib.util
+import sys
 
 import pytest
 from gymnasium.envs.box2d.lunar_lander import LunarLander
@@ -13,6 +14,7 @@ from lunarlab.envs import DEV_SEEDS, EVAL_SEEDS
 def load_benchmark(name):
     spec = importlib.util.spec_from_file_location(f"bench_{name}", ROOT / "benchmarks" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module        # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
@@ -96,3 +98,73 @@ def test_mcts_bar_pass_rate_counts_draws_whose_lower_bound_clears_the_floor():
     assert bench.bar_pass_rate(lossy, draws=20) == 0.0
     with pytest.raises(ValueError, match="more than 100"):
         bench.bar_pass_rate(harmless[:100])
+
+
+def test_finetune_widened_network_starts_as_the_expert_and_inputs_say_what_they_claim():
+    import numpy as np
+    import torch
+    from lunarlab.envs import make_env
+    from lunarlab.nets import PolicyNet
+
+    bench = load_benchmark("finetune")
+    torch.manual_seed(0)
+    net = PolicyNet().eval()
+    wide = bench.widened(net, 12).eval()
+    obs = torch.randn(64, 8)
+    with torch.no_grad():
+        assert torch.equal(wide(torch.cat([obs, torch.randn(64, 12)], 1)), net(obs))
+
+    env = make_env({"wind_power": 15.0, "turbulence_power": 1.5})
+    history, oracle = bench.Inputs("history"), bench.Inputs("oracle")
+    o = env.reset(seed=DEV_SEEDS[0])[0]
+    x = history.first(env, o)
+    assert x.shape == (20,) and not x[8:].any()                    # no change and no action yet
+    winds = [oracle.first(env, o)]
+    for _ in range(20):
+        o2, *_ = env.step(2)
+        x = history.next(env, o2, 2)
+        winds.append(oracle.next(env, o2, 2))
+        np.testing.assert_allclose(x[8:16], o2 - o, rtol=0, atol=1e-6)
+        assert x[16:].tolist() == [0, 0, 1, 0]
+        o = o2
+    winds = np.array(winds)
+    assert winds.shape == (21, 10) and np.ptp(winds[:, 8]) > 0 and np.abs(winds[:, 8:]).max() <= 1.5
+    calm = make_env(None)
+    assert not bench.Inputs("oracle").first(calm, calm.reset(seed=DEV_SEEDS[0])[0])[8:].any()
+    with pytest.raises(ValueError, match="unknown inputs"):
+        bench.Inputs("future")
+    for bad in ({"inputs": "future"}, {"steps": 1000, "every": 300}, {"every": 0}):
+        with pytest.raises(ValueError):
+            bench.FineTune(**bad)
+
+
+def test_finetune_flies_like_run_episodes_and_trains_on_dev_seeds_only(reset_seeds):
+    import numpy as np
+    import torch
+    from lunarlab.envs import ROBUSTNESS_SUITE
+    from lunarlab.evaluate import evaluate
+    from lunarlab.nets import PolicyNet
+
+    bench = load_benchmark("finetune")
+    torch.manual_seed(1)
+    expert = PolicyNet().eval()                      # any network: the test's cache holds no trained expert
+    seeds = DEV_SEEDS[:3]
+    push = ROBUSTNESS_SUITE["push 3"]
+    ours = bench.fly(expert, "none", seeds, push)
+    theirs = evaluate(expert, "expert", seeds, push).episodes
+    for a, b in zip(ours, theirs):
+        assert np.array_equal(a.actions, b.actions) and a.outcome == b.outcome and a.ret == b.ret
+
+    cfg = bench.FineTune(inputs="history", steps=800, every=400, learning_starts=400, buffer_size=1_000,
+                         batch_size=32)
+    nets = []
+    bench.fine_tune(expert, cfg, lambda step, net: nets.append((step, net)), progress=False)
+    assert [s for s, _ in nets] == [400, 800]
+    first = nets[-1][1].body[0].weight
+    assert first.shape == (128, 20) and first[:, 8:].abs().sum() > 0   # the new inputs are learned from
+    row = bench.summary_row([{"inputs": "history", "seed": 0, "steps": s, "suite failures": f}
+                             for s, f in ((100, 60), (200, 40), (300, 50), (400, 70))], expert_failures=100)
+    assert row["median suite failures, second half"] == 60 and row["best checkpoint"]["steps"] == 200
+    assert row["bar met (median)"] is False
+    used = {s for s in reset_seeds if s is not None}
+    assert used and not used & set(EVAL_SEEDS)

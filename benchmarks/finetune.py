@@ -1,0 +1,298 @@
+"""Plain RL fine-tuning on the robustness conditions, with and without knowing the wind.
+
+    OMP_NUM_THREADS=1 python benchmarks/finetune.py                        # inputs none, history, oracle; 1M steps
+    OMP_NUM_THREADS=1 python benchmarks/finetune.py --inputs history --steps 200000 --seed 1
+
+Chapter 6's self-play recipe keeps its learner near the start (cross-entropy
+toward the expert's labels, KL to the champion, a gate) and misses the
+robustness bar. This benchmark asks what the same budget of plain RL buys with
+no anchor at all: Double DQN fine-tuning of the expert's Q-network, episodes
+drawn from self-play's training distribution of conditions
+(:func:`lunarlab.selfplay.draw_condition`). And whether it would help to know
+the wind, which the 8 numbers of an observation do not show. The network's
+first layer is widened by inputs whose weights start at zero, so every run
+starts as the expert, exactly:
+
+* ``none``: the observation alone;
+* ``history``: + the observation's change since the last step and the last
+  action (one-hot), from which a pilot could estimate the wind;
+* ``oracle``: + the wind force and turbulence torque the next step applies
+  (scaled by 1/10 and 1): an upper bound on what estimating the wind can buy.
+
+Every ``--every`` steps the greedy network flies the development seeds
+(``dev_seeds(100)``, the rows of ``benchmarks/selfplay.py``) under the six
+conditions of the robustness suite and under nominal physics. One row per
+checkpoint: failures (crashed + hovered) per condition and summed, the suite's
+paired difference to the expert with its bootstrap 95% CI, the nominal mean
+and failures. Then one row per input: the median failures over the second
+half's checkpoints (a single checkpoint's count swings a lot), the best
+checkpoint, and chapter 6's bar (at most half the expert's suite failures).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import json
+import math
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+import lunarlab  # noqa: F401  (one torch thread)
+from lunarlab.dqn import NStepWriter, ReplayBuffer, double_dqn_target, load_expert
+from lunarlab.envs import (N_ACTIONS, OBS_DIM, ROBUSTNESS_SUITE, TRAIN_SEED_LIMIT, check_seeds_allowed,
+                           check_training_seed, dev_seeds, eval_seeds_locked, make_env)
+from lunarlab.evaluate import compare, evaluate_suite, from_episodes
+from lunarlab.progress import progress_bar
+from lunarlab.rollout import Episode
+from lunarlab.selfplay import CONDITION_KINDS, draw_condition
+
+EXTRA_INPUTS = {"none": 0, "history": OBS_DIM + N_ACTIONS, "oracle": 2}
+
+
+# ------------------------------------------------------------------ what the pilot sees
+
+def wind_ahead(env) -> np.ndarray:
+    """The wind force and turbulence torque LunarLander applies at its next step (0 while a leg touches)."""
+    u = env.unwrapped
+    if not u.enable_wind or u.legs[0].ground_contact or u.legs[1].ground_contact:
+        return np.zeros(2, np.float32)
+
+    def shape(k):  # Gymnasium's wind: tanh(sin(0.02 k) + sin(0.01 pi k)), k the wind's step index
+        return math.tanh(math.sin(0.02 * k) + math.sin(math.pi * 0.01 * k))
+
+    return np.array([shape(u.wind_idx) * u.wind_power / 10, shape(u.torque_idx) * u.turbulence_power], np.float32)
+
+
+class Inputs:
+    """One environment's network inputs: the observation, then what ``kind`` adds."""
+
+    def __init__(self, kind: str):
+        if kind not in EXTRA_INPUTS:
+            raise ValueError(f"unknown inputs {kind!r}: one of {list(EXTRA_INPUTS)}")
+        self.kind = kind
+
+    def first(self, env, obs) -> np.ndarray:
+        self.last = obs.copy()
+        return self.next(env, obs, None)
+
+    def next(self, env, obs, action) -> np.ndarray:
+        if self.kind == "none":
+            x = obs
+        elif self.kind == "history":
+            last_action = np.zeros(N_ACTIONS, np.float32)
+            if action is not None:
+                last_action[action] = 1
+            x = np.concatenate([obs, obs - self.last, last_action])
+        else:
+            x = np.concatenate([obs, wind_ahead(env)])
+        self.last = obs.copy()
+        return np.asarray(x, np.float32)
+
+
+def widened(net: nn.Module, extra: int) -> nn.Module:
+    """A copy of ``net`` whose first layer takes ``extra`` more inputs, with zero weights: the same function."""
+    net = copy.deepcopy(net)
+    first = net.body[0]
+    wide = nn.Linear(first.in_features + extra, first.out_features)
+    with torch.no_grad():
+        wide.weight.zero_()
+        wide.weight[:, :first.in_features] = first.weight
+        wide.bias.copy_(first.bias)
+    net.body[0] = wide
+    return net
+
+
+# ------------------------------------------------------------------ flying it
+
+def fly(net: nn.Module, kind: str, seeds, perturbation=None) -> list[Episode]:
+    """Greedy episodes of ``net`` (fed :class:`Inputs` of ``kind``), all seeds in lockstep, like ``run_episodes``."""
+    seeds = [int(s) for s in seeds]
+    check_seeds_allowed(seeds)
+    envs = [make_env(perturbation) for _ in seeds]
+    inputs = [Inputs(kind) for _ in seeds]
+    first = [env.reset(seed=s)[0] for env, s in zip(envs, seeds)]
+    x = np.stack([inp.first(env, o) for inp, env, o in zip(inputs, envs, first)])
+    trace = [{"obs": [o], "act": [], "rew": [], "term": False} for o in first]
+    active = list(range(len(seeds)))
+    for t in range(1000):
+        with torch.no_grad():
+            actions = net(torch.from_numpy(x[active])).argmax(1).numpy()
+        still = []
+        for i, a in zip(active, actions):
+            o, r, term, trunc, _ = envs[i].step(int(a))
+            trace[i]["obs"].append(o), trace[i]["act"].append(int(a)), trace[i]["rew"].append(float(r))
+            x[i] = inputs[i].next(envs[i], o, int(a))
+            trace[i]["term"] = bool(term)
+            if not (term or trunc or t == 999):
+                still.append(i)
+        active = still
+        if not active:
+            break
+    for env in envs:
+        env.close()
+    return [Episode(seed=s, observations=np.array(r["obs"], np.float32), actions=np.array(r["act"], np.int64),
+                    rewards=np.array(r["rew"]), terminated=r["term"], truncated=not r["term"])
+            for s, r in zip(seeds, trace)]
+
+
+def scored(net: nn.Module, kind: str, name: str, seeds) -> tuple[dict, object]:
+    """``net`` under every condition of the robustness suite, and under nominal physics."""
+    suite = {c: from_episodes(fly(net, kind, seeds, p), name, p) for c, p in ROBUSTNESS_SUITE.items()}
+    return suite, from_episodes(fly(net, kind, seeds), name)
+
+
+# ------------------------------------------------------------------ fine-tuning
+
+@dataclasses.dataclass(frozen=True)
+class FineTune:
+    """Double DQN from the expert's network: the expert's recipe, with a small constant step size and epsilon."""
+
+    inputs: str = "none"
+    seed: int = 0
+    steps: int = 1_000_000
+    every: int = 100_000          # env steps between checkpoints
+    n_envs: int = 8
+    lr: float = 1e-4
+    epsilon: float = 0.05
+    n_step: int = 3
+    gamma: float = 0.99
+    buffer_size: int = 200_000
+    learning_starts: int = 10_000
+    train_frequency: int = 4
+    batch_size: int = 128
+    tau: float = 0.005
+    max_grad_norm: float = 10.0
+
+    def __post_init__(self):
+        if self.inputs not in EXTRA_INPUTS:
+            raise ValueError(f"FineTune.inputs={self.inputs!r}: one of {list(EXTRA_INPUTS)}")
+        check_training_seed(self.seed)
+        if not 0 < self.every <= self.steps or self.steps % self.every or self.every % self.n_envs:
+            raise ValueError(f"FineTune: steps ({self.steps}) must be a multiple of every ({self.every}), "
+                             f"and every a positive multiple of the {self.n_envs} environments stepped together")
+
+
+def fine_tune(expert: nn.Module, cfg: FineTune, checkpoint, progress: bool = True) -> None:
+    """Train; call ``checkpoint(step, greedy copy of the network)`` every ``cfg.every`` env steps."""
+    rng = np.random.default_rng(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    q = widened(expert, EXTRA_INPUTS[cfg.inputs]).train()
+    target = copy.deepcopy(q).eval()
+    opt = torch.optim.Adam(q.parameters(), lr=cfg.lr, eps=1e-5)
+    buffer = ReplayBuffer(cfg.buffer_size, rng)
+    width = OBS_DIM + EXTRA_INPUTS[cfg.inputs]   # the buffer stores network inputs, not observations
+    buffer.obs, buffer.next_obs = (np.zeros((cfg.buffer_size, width), np.float32) for _ in range(2))
+    writers = [NStepWriter(buffer, cfg.n_step, cfg.gamma) for _ in range(cfg.n_envs)]
+    envs, inputs = [None] * cfg.n_envs, [Inputs(cfg.inputs) for _ in range(cfg.n_envs)]
+
+    def new_episode(i: int) -> np.ndarray:
+        envs[i] = make_env(draw_condition(CONDITION_KINDS[rng.integers(len(CONDITION_KINDS))], rng))
+        return inputs[i].first(envs[i], envs[i].reset(seed=int(rng.integers(0, TRAIN_SEED_LIMIT)))[0])
+
+    x = np.stack([new_episode(i) for i in range(cfg.n_envs)])
+    step, budget = 0, 0.0
+    bar = progress_bar(total=cfg.steps, disable=not progress, desc=f"fine-tune ({cfg.inputs})", unit="step",
+                       unit_scale=True)
+    while step < cfg.steps:
+        with torch.no_grad():
+            actions = q(torch.from_numpy(x)).argmax(1).numpy()
+        actions = np.where(rng.random(cfg.n_envs) < cfg.epsilon, rng.integers(N_ACTIONS, size=cfg.n_envs), actions)
+        for i in range(cfg.n_envs):
+            o, r, term, trunc, _ = envs[i].step(int(actions[i]))
+            x_next = inputs[i].next(envs[i], o, int(actions[i]))
+            writers[i].step(x[i].copy(), int(actions[i]), float(r), x_next, term, trunc)
+            if term or trunc:
+                envs[i].close()
+                x_next = new_episode(i)
+            x[i] = x_next
+        step += cfg.n_envs
+        bar.update(cfg.n_envs)
+        if step >= cfg.learning_starts:
+            budget += cfg.n_envs / cfg.train_frequency
+            while budget >= 1:
+                budget -= 1
+                obs, act, ret, next_obs, done, discount = buffer.sample(cfg.batch_size)
+                with torch.no_grad():
+                    y = double_dqn_target(ret, q(next_obs), target(next_obs), done, discount)
+                loss = nn.functional.mse_loss(q(obs).gather(1, act.unsqueeze(1)).squeeze(1), y)
+                opt.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(q.parameters(), cfg.max_grad_norm)
+                opt.step()
+                with torch.no_grad():
+                    torch._foreach_lerp_(list(target.parameters()), list(q.parameters()), cfg.tau)
+        if step % cfg.every == 0:
+            checkpoint(step, copy.deepcopy(q).eval())
+    bar.close()
+
+
+# ------------------------------------------------------------------ the rows
+
+def checkpoint_row(cfg: FineTune, step: int, net: nn.Module, expert_suite: dict, seeds, minutes: float) -> dict:
+    suite, nominal = scored(net, cfg.inputs, f"fine-tuned ({cfg.inputs})", seeds)
+    vs_expert = compare(suite, expert_suite)
+    return {"inputs": cfg.inputs, "seed": cfg.seed, "steps": step, "minutes": round(minutes, 2),
+            "suite failures": sum(r.failures for r in suite.values()),
+            "per condition": {c: r.failures for c, r in suite.items()},
+            "suite vs expert": round(vs_expert.mean, 1), "ci": [round(v, 1) for v in vs_expert.ci],
+            "nominal": round(nominal.mean, 1), "nominal failures": nominal.failures}
+
+
+def summary_row(rows: list[dict], expert_failures: int) -> dict:
+    late = rows[len(rows) // 2:]
+    best = min(rows, key=lambda r: r["suite failures"])
+    median = float(np.median([r["suite failures"] for r in late]))
+    return {"inputs": rows[0]["inputs"], "seed": rows[0]["seed"],
+            "median suite failures, second half": median,
+            "checkpoints": [r["steps"] for r in late],
+            "best checkpoint": {"steps": best["steps"], "suite failures": best["suite failures"]},
+            "expert suite failures": expert_failures, "bar (at most half the expert's)": expert_failures / 2,
+            "bar met (median)": median <= expert_failures / 2}
+
+
+def run(configs: list[FineTune], episodes: int = 100, progress: bool = True) -> list[dict]:
+    """Every run of ``configs``, scored on ``dev_seeds(episodes)``; prints and returns the summary rows."""
+    expert, _ = load_expert(progress=False)
+    seeds = dev_seeds(episodes)
+    expert_suite = evaluate_suite(expert, "expert", seeds)
+    expert_failures = sum(r.failures for r in expert_suite.values())
+    print(json.dumps({"agent": "expert", "suite failures": expert_failures,
+                      "per condition": {c: r.failures for c, r in expert_suite.items()}}), flush=True)
+    summaries = []
+    for cfg in configs:
+        rows, t0 = [], time.perf_counter()
+
+        def checkpoint(step, net):
+            rows.append(checkpoint_row(cfg, step, net, expert_suite, seeds, (time.perf_counter() - t0) / 60))
+            print(json.dumps(rows[-1]), flush=True)
+
+        fine_tune(expert, cfg, checkpoint, progress=progress)
+        summaries.append(summary_row(rows, expert_failures))
+        print(json.dumps(summaries[-1]), flush=True)
+    return summaries
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--inputs", nargs="+", choices=list(EXTRA_INPUTS), default=list(EXTRA_INPUTS))
+    parser.add_argument("--seed", type=int, default=0, help="the fine-tuning's training seed")
+    parser.add_argument("--steps", type=int, default=1_000_000, help="env steps per run (all envs together)")
+    parser.add_argument("--every", type=int, default=100_000, help="env steps between checkpoints")
+    parser.add_argument("--episodes", type=int, default=100, help="development seeds per condition")
+    parser.add_argument("--no-progress", dest="progress", action="store_false")
+    args = parser.parse_args()
+    try:
+        configs = [FineTune(inputs=kind, seed=args.seed, steps=args.steps, every=args.every) for kind in args.inputs]
+    except ValueError as e:
+        parser.error(str(e))
+    with eval_seeds_locked():
+        run(configs, args.episodes, args.progress)
+
+
+if __name__ == "__main__":
+    main()

@@ -27,6 +27,13 @@ paired difference to the expert with its bootstrap 95% CI, the nominal mean
 and failures. Then one row per input: the median failures over the second
 half's checkpoints (a single checkpoint's count swings a lot), the best
 checkpoint, and chapter 6's bar (at most half the expert's suite failures).
+A run of 1,000,000 steps takes 10-14 minutes on one core of the course's
+2-core machine, its ten evaluations included.
+
+The network's inputs hold a little history, which the course's agents (a
+function of one observation) cannot take; so :func:`fly` is
+``run_episodes``'s lockstep loop with the inputs kept per episode, and a test
+checks that with the observation alone it flies exactly as ``run_episodes``.
 """
 
 from __future__ import annotations
@@ -125,7 +132,9 @@ def fly(net: nn.Module, kind: str, seeds, perturbation=None) -> list[Episode]:
         still = []
         for i, a in zip(active, actions):
             o, r, term, trunc, _ = envs[i].step(int(a))
-            trace[i]["obs"].append(o), trace[i]["act"].append(int(a)), trace[i]["rew"].append(float(r))
+            trace[i]["obs"].append(o)
+            trace[i]["act"].append(int(a))
+            trace[i]["rew"].append(float(r))
             x[i] = inputs[i].next(envs[i], o, int(a))
             trace[i]["term"] = bool(term)
             if not (term or trunc or t == 999):

@@ -27,8 +27,8 @@ paired difference to the expert with its bootstrap 95% CI, the nominal mean
 and failures. Then one row per input: the median failures over the second
 half's checkpoints (a single checkpoint's count swings a lot), the best
 checkpoint, and chapter 6's bar (at most half the expert's suite failures).
-A run of 1,000,000 steps takes 10-14 minutes on one core of the course's
-2-core machine, its ten evaluations included.
+A run of 1,000,000 steps took 9-14 minutes on one core of the course's
+2-core machine (two runs at a time), its ten evaluations included.
 
 The network's inputs hold a little history, which the course's agents (a
 function of one observation) cannot take; so :func:`fly` is

@@ -50,8 +50,8 @@ import torch
 from torch import nn
 
 import lunarlab  # noqa: F401  (one torch thread)
-from lunarlab.dqn import NStepWriter, ReplayBuffer, double_dqn_target, load_expert
-from lunarlab.envs import (N_ACTIONS, OBS_DIM, ROBUSTNESS_SUITE, TRAIN_SEED_LIMIT, check_seeds_allowed,
+from lunarlab.dqn import DQNConfig, NStepWriter, ReplayBuffer, double_dqn_target, load_expert
+from lunarlab.envs import (MAX_STEPS, N_ACTIONS, OBS_DIM, ROBUSTNESS_SUITE, TRAIN_SEED_LIMIT, check_seeds_allowed,
                            check_training_seed, dev_seeds, eval_seeds_locked, make_env)
 from lunarlab.evaluate import compare, evaluate_suite, from_episodes
 from lunarlab.progress import progress_bar
@@ -126,7 +126,7 @@ def fly(net: nn.Module, kind: str, seeds, perturbation=None) -> list[Episode]:
     x = np.stack([inp.first(env, o) for inp, env, o in zip(inputs, envs, first)])
     trace = [{"obs": [o], "act": [], "rew": [], "term": False} for o in first]
     active = list(range(len(seeds)))
-    for t in range(1000):
+    for t in range(MAX_STEPS):
         with torch.no_grad():
             actions = net(torch.from_numpy(x[active])).argmax(1).numpy()
         still = []
@@ -137,7 +137,7 @@ def fly(net: nn.Module, kind: str, seeds, perturbation=None) -> list[Episode]:
             trace[i]["rew"].append(float(r))
             x[i] = inputs[i].next(envs[i], o, int(a))
             trace[i]["term"] = bool(term)
-            if not (term or trunc or t == 999):
+            if not (term or trunc or t == MAX_STEPS - 1):
                 still.append(i)
         active = still
         if not active:
@@ -159,23 +159,25 @@ def scored(net: nn.Module, kind: str, name: str, seeds) -> tuple[dict, object]:
 
 @dataclasses.dataclass(frozen=True)
 class FineTune:
-    """Double DQN from the expert's network: the expert's recipe, with a small constant step size and epsilon."""
+    """Double DQN from the expert's network: the expert's recipe (read from ``DQNConfig``),
+    with a small constant step size and epsilon."""
 
     inputs: str = "none"
     seed: int = 0
     steps: int = 1_000_000
     every: int = 100_000          # env steps between checkpoints
-    n_envs: int = 8
     lr: float = 1e-4
     epsilon: float = 0.05
-    n_step: int = 3
-    gamma: float = 0.99
-    buffer_size: int = 200_000
-    learning_starts: int = 10_000
-    train_frequency: int = 4
-    batch_size: int = 128
-    tau: float = 0.005
-    max_grad_norm: float = 10.0
+    n_envs: int = DQNConfig.n_envs
+    n_step: int = DQNConfig.n_step
+    gamma: float = DQNConfig.gamma
+    buffer_size: int = DQNConfig.buffer_size
+    learning_starts: int = DQNConfig.learning_starts
+    train_frequency: int = DQNConfig.train_frequency
+    batch_size: int = DQNConfig.batch_size
+    tau: float = DQNConfig.tau
+    max_grad_norm: float = DQNConfig.max_grad_norm
+    adam_eps: float = DQNConfig.adam_eps
 
     def __post_init__(self):
         if self.inputs not in EXTRA_INPUTS:
@@ -192,7 +194,7 @@ def fine_tune(expert: nn.Module, cfg: FineTune, checkpoint, progress: bool = Tru
     torch.manual_seed(cfg.seed)
     q = widened(expert, EXTRA_INPUTS[cfg.inputs]).train()
     target = copy.deepcopy(q).eval()
-    opt = torch.optim.Adam(q.parameters(), lr=cfg.lr, eps=1e-5)
+    opt = torch.optim.Adam(q.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
     buffer = ReplayBuffer(cfg.buffer_size, rng)
     width = OBS_DIM + EXTRA_INPUTS[cfg.inputs]   # the buffer stores network inputs, not observations
     buffer.obs, buffer.next_obs = (np.zeros((cfg.buffer_size, width), np.float32) for _ in range(2))

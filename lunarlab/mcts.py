@@ -160,21 +160,25 @@ class MinMax:
     def update(self, value: float) -> None:
         self.lo, self.hi = min(self.lo, value), max(self.hi, value)
 
-    def normalize(self, q: np.ndarray) -> np.ndarray:
+    def normalize(self, q):
+        """``q`` (a value or an array of them) on [0, 1]; 0 while every value seen is the same."""
         if self.hi > self.lo:
             return (q - self.lo) / (self.hi - self.lo)
-        return np.zeros_like(q)
+        return q * 0.0
 
 
 def puct_scores(node: Node, bounds: MinMax, c_puct: float) -> np.ndarray:
     """PUCT for each action of ``node``. An untried action takes the node's own mean
-    value as its Q (so the prior alone decides between untried actions)."""
-    q = node.q()
-    visited = node.N > 0
-    parent_q = float(np.sum(node.W) / node.visits) if node.visits else 0.0
-    q = np.where(visited, q, parent_q)
-    explore = c_puct * node.prior * math.sqrt(max(node.visits, 1.0)) / (1.0 + node.N)
-    return bounds.normalize(q) + explore
+    value as its Q (so the prior alone decides between untried actions).
+
+    Written over Python floats, action by action: with four actions, numpy's
+    per-call overhead was most of a planner's time."""
+    n, w, p = node.N.tolist(), node.W.tolist(), node.prior.tolist()
+    visits = sum(n)
+    parent_q = sum(w) / visits if visits else 0.0
+    sqrt_visits = math.sqrt(max(visits, 1.0))
+    return np.array([bounds.normalize(wa / na if na > 0 else parent_q) + c_puct * pa * sqrt_visits / (1.0 + na)
+                     for na, wa, pa in zip(n, w, p)])
 
 
 def select(root: Node, sim: Simulator, bounds: MinMax, c_puct: float):

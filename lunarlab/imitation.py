@@ -34,6 +34,7 @@ from .evaluate import evaluate
 from .nets import PolicyNet
 from .progress import progress_bar
 from .rollout import Agent, greedy_actions, run_episodes, scores_of
+from .workers import parallel_map
 
 
 @dataclasses.dataclass(frozen=True)
@@ -326,7 +327,8 @@ def sample_efficiency(expert: torch.nn.Module, demo_episodes: Sequence[int], rep
     demonstrations and adds ``dagger_iterations`` rounds of ``dagger_episodes``
     student episodes labelled by the expert. Every student is scored with the
     evaluation protocol. Every fit takes ``updates`` gradient steps (fewer than a
-    chapter's single students, so that the 30 trainings stay within minutes). Returns ``{"BC": array, "DAgger": array}`` of mean returns,
+    chapter's single students, so that the 30 trainings stay within minutes; they run on both
+    cores, :func:`lunarlab.workers.parallel_map`). Returns ``{"BC": array, "DAgger": array}`` of mean returns,
     shape (len(demo_episodes), len(repeats)), cached like any trained artifact."""
     import lunarlab.imitation as this_module
 
@@ -339,13 +341,17 @@ def sample_efficiency(expert: torch.nn.Module, demo_episodes: Sequence[int], rep
         return {"BC": base, "DAgger": dataclasses.replace(base, dagger_iterations=dagger_iterations,
                                                           dagger_episodes=dagger_episodes)}
 
+    def score(job):           # one student: trained (and cached), then scored
+        method, cfg = job
+        return evaluate(load_student(METHODS[method](expert, cfg), cfg), method).mean
+
     def build(_):
+        jobs = [(i, j, method, cfg) for i, n in enumerate(demo_episodes) for j, r in enumerate(repeats)
+                for method, cfg in configs(n, r).items()]
+        means = parallel_map(score, [job[2:] for job in jobs], desc="students" if progress else None)
         out = {m: [[0.0] * len(repeats) for _ in demo_episodes] for m in METHODS}
-        jobs = [(i, j, n, r) for i, n in enumerate(demo_episodes) for j, r in enumerate(repeats)]
-        for i, j, n, r in progress_bar(jobs, desc="students", disable=not progress):
-            for method, cfg in configs(n, r).items():
-                artifact = METHODS[method](expert, cfg)
-                out[method][i][j] = evaluate(load_student(artifact, cfg), method).mean
+        for (i, j, method, _), mean in zip(jobs, means):
+            out[method][i][j] = mean
         return out
 
     key = {"demo_episodes": list(demo_episodes), "repeats": list(repeats), "expert": fingerprint(expert),

@@ -41,10 +41,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import multiprocessing
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
@@ -57,6 +54,7 @@ from .nets import PolicyNet
 from .progress import progress_bar
 from .rollout import Agent, Episode, scores_of
 from .simulator import Simulator, snapshot
+from .workers import default_workers, parallel_map
 
 
 @dataclasses.dataclass(frozen=True)
@@ -376,11 +374,6 @@ def _act(tr: _Tree, config: MCTSConfig, max_steps: int) -> None:
     tr.root = root.children[a] if config.reuse else None     # None: a fresh root next step
 
 
-def _plan_chunk(job: tuple) -> PlannedEpisodes:
-    prior, seeds, config, perturbation, value = job
-    return plan_episodes(prior, seeds, config, perturbation, value=value)
-
-
 def plan_parallel(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSConfig(),
                   perturbation: Perturbation | Mapping | None = None, value: Agent | None = None,
                   workers: int | None = None) -> PlannedEpisodes:
@@ -388,14 +381,13 @@ def plan_parallel(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSC
     core this process may use, at most 2). Every tree draws from its own generators, so each
     episode comes out the same however the seeds are split."""
     seeds = [int(s) for s in seeds]
-    workers = min(len(os.sched_getaffinity(0)), 2) if workers is None else int(workers)
+    workers = default_workers() if workers is None else int(workers)
     workers = max(1, min(workers, len(seeds) // 4))     # not worth a process for a few seeds
     if workers == 1:
         return plan_episodes(prior, seeds, config, perturbation, value=value)
     check_seeds_allowed(seeds)
     chunks = [seeds[i::workers] for i in range(workers)]
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
-        parts = list(pool.map(_plan_chunk, [(prior, c, config, perturbation, value) for c in chunks]))
+    parts = parallel_map(lambda c: plan_episodes(prior, c, config, perturbation, value=value), chunks, workers)
     where = {s: (k, i) for k, c in enumerate(chunks) for i, s in enumerate(c)}
     pick = lambda field: [getattr(parts[where[s][0]], field)[where[s][1]] for s in seeds]
     return PlannedEpisodes(pick("episodes"), pick("visits"), pick("priors"), pick("values"),

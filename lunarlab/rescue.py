@@ -31,6 +31,7 @@ from torch import nn
 
 from .envs import N_ACTIONS, Perturbation
 from .rollout import Agent, run_episode, run_episodes, scores_of
+from .workers import parallel_map
 
 MAX_WINDOW = 30   # steps: the longest window of replaced actions (0.6 s of flight)
 
@@ -99,16 +100,20 @@ def rescue_table(agent: nn.Module, seeds: Sequence[int], suite: Mapping[str, Per
 
     seeds = [int(s) for s in seeds]
 
-    def build(_):
+    def replay(job):          # one condition's lost flights, with that condition's own generator
+        c, (name, condition) = job
+        lost = [e.seed for e in run_episodes(agent, seeds, condition) if e.outcome != "landed"]
+        rng = np.random.default_rng(c)
         rows = []
-        for c, (name, condition) in enumerate(suite.items()):
-            lost = [e.seed for e in run_episodes(agent, seeds, condition) if e.outcome != "landed"]
-            rng = np.random.default_rng(c)
-            for seed in lost:
-                row = rescue(agent, seed, condition, tries, rng)
-                row["saved by"] = list(row["saved by"] or ())
-                rows.append({"condition": name, **row})
-        return {"rows": rows}
+        for seed in lost:
+            row = rescue(agent, seed, condition, tries, rng)
+            row["saved by"] = list(row["saved by"] or ())
+            rows.append({"condition": name, **row})
+        return rows
+
+    def build(_):
+        per_condition = parallel_map(replay, list(enumerate(suite.items())))   # on both cores
+        return {"rows": [row for rows in per_condition for row in rows]}
 
     key = {"agent": fingerprint(agent), "seeds": seeds, "tries": tries,
            "suite": {name: dataclasses.asdict(p) for name, p in suite.items()}}

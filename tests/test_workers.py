@@ -1,0 +1,41 @@
+"""Independent jobs on two processes give what they give in one."""
+
+import os
+
+import pytest
+import torch
+
+from lunarlab.workers import parallel_map
+
+
+def _train(seed: int) -> torch.Tensor:
+    torch.manual_seed(seed)
+    net = torch.nn.Sequential(torch.nn.Linear(8, 32), torch.nn.ReLU(), torch.nn.Linear(32, 4))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+    x, y = torch.randn(256, 8), torch.randint(0, 4, (256,))
+    for _ in range(30):
+        opt.zero_grad()
+        torch.nn.functional.cross_entropy(net(x), y).backward()
+        opt.step()
+    return torch.cat([p.detach().flatten() for p in net.parameters()])
+
+
+def test_results_in_order_and_closures_allowed():
+    offset = 10
+    assert parallel_map(lambda x: x * x + offset, range(7), workers=2) == [x * x + offset for x in range(7)]
+    assert parallel_map(lambda x: x, [], workers=2) == []
+
+
+def test_a_seeded_training_gives_the_same_bits_in_a_worker():
+    alone = [_train(s) for s in (0, 1, 2)]
+    for a, b in zip(alone, parallel_map(_train, (0, 1, 2), workers=2)):
+        assert torch.equal(a, b)
+
+
+def test_workers_draw_no_progress_bars_and_errors_reach_the_caller():
+    assert parallel_map(lambda _: os.environ.get("LUNARLAB_PROGRESS"), [0, 1], workers=2) == ["0", "0"]
+
+    def boom(x):
+        raise ValueError(f"bad job {x}")
+    with pytest.raises(ValueError, match="bad job"):
+        parallel_map(boom, [1, 2], workers=2)

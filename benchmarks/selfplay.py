@@ -35,7 +35,7 @@ from lunarlab import agents, gate
 from lunarlab.dqn import load_expert
 from lunarlab.envs import dev_seeds, eval_seeds_locked
 from lunarlab.evaluate import compare, evaluate, evaluate_suite
-from lunarlab.selfplay import ABLATIONS, SelfPlayConfig, load_selfplay
+from lunarlab.selfplay import ABLATIONS, SelfPlayConfig, load_selfplays
 
 
 def bar_row(name: str, agent, refs: dict, seeds, history: dict, league: list) -> dict:
@@ -119,18 +119,13 @@ def run(args) -> None:
     if args.set:
         base = dataclasses.replace(base, **changed_fields(args.set))
         label += f" ({', '.join(args.set)})"
-    for seed in args.seeds:
-        cfg = dataclasses.replace(base, seed=seed)
-        agent, history, league = load_selfplay(start, expert, cfg, progress=True)
-        print(json.dumps(bar_row(f"{label} seed {seed}", agent, refs, seeds, history, league)),
-              flush=True)
+    runs = {f"{label} seed {seed}": dataclasses.replace(base, seed=seed) for seed in args.seeds}
     if args.ablations is not None:
-        for component in args.ablations or list(ABLATIONS):
-            cfg = dataclasses.replace(base.without(component), seed=args.seeds[0])
-            agent, history, league = load_selfplay(start, expert, cfg, progress=True)
-            print(json.dumps(bar_row(f"{label}, no {component} (seed {args.seeds[0]})", agent, refs, seeds,
-                                     history, league)), flush=True)
-
+        runs |= {f"{label}, no {component} (seed {args.seeds[0]})":
+                 dataclasses.replace(base.without(component), seed=args.seeds[0])
+                 for component in args.ablations or list(ABLATIONS)}
+    for row, (agent, history, league) in load_selfplays(start, expert, runs).items():   # two at a time
+        print(json.dumps(bar_row(row, agent, refs, seeds, history, league)), flush=True)
 
 if __name__ == "__main__":
     main()

@@ -40,7 +40,7 @@ import copy
 import dataclasses
 import math
 import time
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -54,6 +54,7 @@ from .imitation import demonstrations
 from .nets import PolicyNet
 from .progress import progress_bar
 from .rollout import run_episodes
+from .workers import parallel_map
 
 OPPONENT_SELECTION = ("pfsp", "uniform", "last")
 CONDITION_KINDS = ("nominal", "wind", "gravity", "push")
@@ -564,6 +565,16 @@ def load_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig = 
                       code=[this_module, dqn, imitation])
     league = [load_agent(sd) for sd in artifact["league"]]
     return load_agent(artifact["state_dict"]), artifact["history"], league
+
+
+def load_selfplays(start: nn.Module, expert: nn.Module, configs: Mapping[str, SelfPlayConfig],
+                   progress: bool = True) -> dict[str, tuple[SelfPlayNet, dict, list[SelfPlayNet]]]:
+    """:func:`load_selfplay` for each named config. The runs not in the cache are trained
+    two at a time, one per core (:func:`lunarlab.workers.parallel_map`); each run seeds
+    itself, so it comes out the same as alone."""
+    parallel_map(lambda c: bool(load_selfplay(start, expert, c, progress=False)), list(configs.values()),
+                 desc="self-play runs" if progress else None)
+    return {name: load_selfplay(start, expert, c, progress) for name, c in configs.items()}
 
 
 def course_agent(name: str, load, progress: bool = True) -> dict:

@@ -127,5 +127,6 @@ def run(args) -> None:
     for row, (agent, history, league) in load_selfplays(start, expert, runs).items():   # two at a time
         print(json.dumps(bar_row(row, agent, refs, seeds, history, league)), flush=True)
 
+
 if __name__ == "__main__":
     main()

@@ -32,7 +32,6 @@ import torch.nn.functional as F
 from .envs import MAX_STEPS, N_ACTIONS, VALIDATION_SEEDS, check_training_seed, training_seeds
 from .evaluate import evaluate
 from .nets import PolicyNet
-from .progress import progress_bar
 from .rollout import Agent, greedy_actions, run_episodes, scores_of
 from .workers import parallel_map
 

@@ -570,11 +570,11 @@ def load_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig = 
 def load_selfplays(start: nn.Module, expert: nn.Module, configs: Mapping[str, SelfPlayConfig],
                    progress: bool = True) -> dict[str, tuple[SelfPlayNet, dict, list[SelfPlayNet]]]:
     """:func:`load_selfplay` for each named config. The runs not in the cache are trained
-    two at a time, one per core (:func:`lunarlab.workers.parallel_map`); each run seeds
-    itself, so it comes out the same as alone."""
-    parallel_map(lambda c: bool(load_selfplay(start, expert, c, progress=False)), list(configs.values()),
-                 desc="self-play runs" if progress else None)
-    return {name: load_selfplay(start, expert, c, progress) for name, c in configs.items()}
+    two at a time, one per core (:func:`lunarlab.workers.parallel_map`; a worker draws no
+    bars, the parent counts the runs); each run seeds itself, so it comes out the same as alone."""
+    runs = parallel_map(lambda c: load_selfplay(start, expert, c, progress), list(configs.values()),
+                        desc="self-play runs" if progress else None)
+    return dict(zip(configs, runs))
 
 
 def course_agent(name: str, load, progress: bool = True) -> dict:

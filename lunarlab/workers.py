@@ -6,12 +6,17 @@ replay, planned episodes) runs on two processes. Each job must fix its own
 randomness (its seeds are in its arguments): a job then gives the same bits in
 a worker as in the parent, and the result does not depend on how the jobs are
 dealt. Workers draw no progress bars; ``desc`` gives the parent one over the jobs.
+
+Workers are forked, which only Linux does safely (macOS may crash a forked
+process that uses its system libraries, Windows cannot fork): elsewhere the
+jobs run one after another in this process, with the same results.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Iterable, TypeVar
 
@@ -21,21 +26,35 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
+def can_fork() -> bool:
+    """Whether this platform forks workers safely (Linux)."""
+    return sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+
+
 def default_workers() -> int:
-    """One per core this process may use, at most 2 (``LUNARLAB_WORKERS`` overrides it)."""
-    if os.environ.get("LUNARLAB_WORKERS"):
-        return max(1, int(os.environ["LUNARLAB_WORKERS"]))
+    """One per core this process may use, at most 2; 1 where workers cannot be forked.
+    ``LUNARLAB_WORKERS`` (a positive integer) overrides it."""
+    setting = os.environ.get("LUNARLAB_WORKERS", "").strip()
+    if setting:
+        if not (setting.isdigit() and int(setting) >= 1):
+            raise ValueError(f"LUNARLAB_WORKERS must be a positive integer, got {setting!r}")
+        return int(setting)
+    if not can_fork():
+        return 1
     return min(len(os.sched_getaffinity(0)), 2)
 
 
 def parallel_map(fn: Callable[[T], R], jobs: Iterable[T], workers: int | None = None,
                  desc: str | None = None) -> list[R]:
     """``[fn(job) for job in jobs]``, in order, on up to ``workers`` forked processes
-    (default :func:`default_workers`). One worker, or one job, runs in this process.
+    (default :func:`default_workers`). One worker, one job, or a platform that cannot
+    fork (:func:`can_fork`), runs them in this process.
     ``fn`` may be a closure: the workers are forked, so nothing needs pickling but
     the jobs and the results. ``desc``: a progress bar over the jobs, so named."""
     jobs = list(jobs)
     workers = min(default_workers() if workers is None else int(workers), len(jobs))
+    if not can_fork():
+        workers = 1
     bar = progress_bar(total=len(jobs), desc=desc, disable=desc is None)
     if workers <= 1:
         results = []

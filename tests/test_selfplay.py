@@ -190,3 +190,24 @@ def test_exercise_checks_reject_known_wrong_answers():
     for fn in (reversed_kl, summed, on_logits):
         with pytest.raises(exercises.ExerciseFailed):
             exercises.check_kl_to_previous(fn)
+
+
+def test_runs_trained_two_at_a_time_equal_runs_trained_alone(tmp_path, monkeypatch):
+    monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path))
+    start, expert = nets()
+    one = dataclasses.replace(TINY, generations=1, gate=False)        # the trained generation is the champion
+    configs = {"a": one, "b": dataclasses.replace(one, seed=1)}
+    together = selfplay.load_selfplays(start, expert, configs, progress=False)   # trained in two workers
+    assert list(together) == ["a", "b"] and len(list(tmp_path.glob("selfplay-*.pt"))) == 2
+    for name, config in configs.items():
+        agent, history, league = together[name]
+        (tmp_path / "moved").mkdir(exist_ok=True)
+        for f in tmp_path.glob("selfplay-*.pt"):      # trained again, alone, in this process
+            f.rename(tmp_path / "moved" / f.name)
+        alone, alone_history, _ = selfplay.load_selfplay(start, expert, config, progress=False)
+        for (k, v), w in zip(agent.state_dict().items(), alone.state_dict().values()):
+            assert torch.equal(v, w), k
+        assert history["accepted"] == alone_history["accepted"] and not agent.training
+        assert len(league) == history["league_size"]
+    first = together["a"][0].state_dict()
+    assert not all(torch.equal(v, w) for v, w in zip(first.values(), together["b"][0].state_dict().values()))

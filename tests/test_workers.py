@@ -5,6 +5,7 @@ import os
 import pytest
 import torch
 
+from lunarlab import workers
 from lunarlab.workers import parallel_map
 
 
@@ -39,3 +40,25 @@ def test_workers_draw_no_progress_bars_and_errors_reach_the_caller():
         raise ValueError(f"bad job {x}")
     with pytest.raises(ValueError, match="bad job"):
         parallel_map(boom, [1, 2], workers=2)
+
+
+def test_where_workers_cannot_be_forked_the_jobs_run_here(monkeypatch):
+    monkeypatch.delenv("LUNARLAB_WORKERS", raising=False)
+    for platform in ("darwin", "win32"):
+        monkeypatch.setattr(workers.sys, "platform", platform)
+        assert not workers.can_fork()
+        assert workers.default_workers() == 1
+        # even when asked for two: the same results, from this process
+        assert parallel_map(lambda _: os.getpid(), [0, 1, 2], workers=2) == [os.getpid()] * 3
+    monkeypatch.setattr(workers.sys, "platform", "linux")
+    assert workers.default_workers() in (1, 2)
+    assert os.getpid() not in parallel_map(lambda _: os.getpid(), [0, 1], workers=2)
+
+
+def test_the_workers_setting_is_checked(monkeypatch):
+    monkeypatch.setenv("LUNARLAB_WORKERS", "3")
+    assert workers.default_workers() == 3
+    for bad in ("0", "-1", "two", "1.5"):
+        monkeypatch.setenv("LUNARLAB_WORKERS", bad)
+        with pytest.raises(ValueError, match="LUNARLAB_WORKERS must be a positive integer"):
+            workers.default_workers()

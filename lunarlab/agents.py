@@ -49,7 +49,7 @@ import hashlib
 import importlib
 import importlib.util
 import inspect
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -263,6 +263,20 @@ def evaluate_agent(agent: LoadedAgent, seeds: Sequence[int] = EVAL_SEEDS,
     return EvalResult(name=agent.label, seeds=seeds, returns=np.asarray(stored["returns"], dtype=np.float64),
                       outcomes=tuple(stored["outcomes"]), lengths=np.asarray(stored["lengths"]),
                       perturbation=condition)
+
+
+def evaluate_many(jobs: Iterable[tuple[LoadedAgent, Sequence[int], Perturbation | Mapping | None]]) -> list[EvalResult]:
+    """:func:`evaluate_agent` for each ``(agent, seeds, perturbation)``, in order. The jobs of
+    agents that the plain rollout flies run two at a time (:func:`lunarlab.workers.parallel_map`);
+    an agent with its own evaluator (the planner, which splits its seeds over the cores
+    itself) runs in this process. The results are the ones that one by one would give,
+    and they are cached the same way."""
+    from .workers import parallel_map
+
+    jobs = list(jobs)
+    plain = [i for i, (agent, _, _) in enumerate(jobs) if agent.evaluator is None]
+    results: dict[int, EvalResult] = dict(zip(plain, parallel_map(lambda i: evaluate_agent(*jobs[i]), plain)))
+    return [results[i] if i in results else evaluate_agent(*job) for i, job in enumerate(jobs)]
 
 
 # ------------------------------------------------------------ the reward table with training costs

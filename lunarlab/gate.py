@@ -177,9 +177,8 @@ def scored(policy: nn.Module, name: str, label: str, seeds: Sequence[int],
         spec = agents.AgentSpec(name, label, "06-self-play", "a self-play variant")
     loaded = agents.LoadedAgent(spec=spec, policy=policy, fingerprint=fingerprint(policy),
                                 cost=agents.TrainingCost())
-    results = {cond: agents.evaluate_agent(loaded, seeds, p) for cond, p in suite.items()}
-    results = {c: _relabel(r, label) for c, r in results.items()}
-    return results, _relabel(agents.evaluate_agent(loaded, seeds, None), label)
+    *perturbed, nominal = agents.evaluate_many([(loaded, seeds, p) for p in suite.values()] + [(loaded, seeds, None)])
+    return {c: _relabel(r, label) for c, r in zip(suite, perturbed)}, _relabel(nominal, label)
 
 
 def _relabel(result: EvalResult, label: str) -> EvalResult:

@@ -89,6 +89,20 @@ def test_a_provider_module_adds_its_agents(fake_provider, tmp_cache):
     assert len(fake_provider) == 1    # the second call is read from the cache
 
 
+def test_evaluate_many_gives_what_one_by_one_gives(fake_provider, tmp_cache):
+    h, sp, planner = agents.load("heuristic"), agents.load("selfplay"), agents.load("mcts-dagger")
+    windy = Perturbation(wind_power=10.0, turbulence_power=1.0)
+    jobs = [(h, SEEDS, None), (planner, SEEDS, windy), (h, SEEDS, windy), (sp, SEEDS[:2], None)]
+    many = agents.evaluate_many(jobs)
+    assert fake_provider == [tuple(SEEDS[:3])]           # the planner's own evaluator, once, in this process
+    assert len(list(tmp_cache.glob("eval-*.pt"))) == 4    # every job cached, the workers' ones too
+    for r, (agent, seeds, condition) in zip(many, jobs):
+        alone = agents.evaluate_agent(agent, seeds, condition, cache=False)
+        assert r.name == alone.name and r.seeds == alone.seeds and r.outcomes == alone.outcomes
+        np.testing.assert_array_equal(r.returns, alone.returns)
+    assert agents.evaluate_many([]) == []
+
+
 def test_a_missing_provider_is_reported_with_what_is_available(monkeypatch):
     missing = agents.AgentSpec("ghost", "ghost", "99-none", "nothing", provider="lunarlab.no_such_module")
     monkeypatch.setitem(agents.AGENTS, "ghost", missing)

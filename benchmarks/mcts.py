@@ -8,6 +8,7 @@ simulation budget, subtree reuse against rebuilding, all on development seeds.
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --temperatures 0.5 1 --contact search --gammas 0.99
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --contact both --gammas 0.99
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --gammas 0.99 1
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2     # MCTS self-play, 3 training seeds
 
 Prints, one JSON line each:
 * snapshot+restore pairs per second beside the raw step rate (Gymnasium's
@@ -30,7 +31,13 @@ Prints, one JSON line each:
   held-out seeds, the paired CI's lower bound above -5, would pass on 100
   seeds drawn from these. Failures of a strong prior are rare, so this is the
   row that needs hundreds of seeds; ``mcts.PLANNERS["DAgger"]`` was chosen from it, one
-  setting at a time (the commands above).
+  setting at a time (the commands above);
+* with ``--self-play K ...``: chapter 7's MCTS self-play (``mcts.SELF_PLAY``) from
+  the weak prior, once per training seed K (its minibatches, its planned
+  episodes' seeds and its simulators' noise; K = 0 is the chapter's run), the
+  kept network flown greedily on development seeds 100-199 (not the ones that
+  picked its generation), paired against the weak prior: the method's lift
+  over several training seeds.
 Everything runs with the evaluation seeds locked; planner runs are cached
 artifacts (the chapter reuses those with the same configuration).
 """
@@ -49,7 +56,8 @@ from lunarlab import agents
 from lunarlab.dqn import load_expert
 from lunarlab.envs import DEV_SEEDS, dev_seeds, eval_seeds_locked, make_env
 from lunarlab.evaluate import bootstrap_ci, compare, evaluate
-from lunarlab.mcts import PLANNERS, MCTSConfig, overrides, planner_result, prior_value, weak_prior
+from lunarlab.mcts import (PLANNERS, SELF_PLAY, MCTSConfig, SelfPlayConfig, overrides, planner_result, prior_value,
+                           train_self_play, weak_prior)
 from lunarlab.simulator import Simulator, restore, snapshot
 
 
@@ -94,6 +102,8 @@ def main() -> None:
     parser.add_argument("--contact", choices=["search", "prior", "both"],
                         help="DAgger rows: search while a leg touches, let the prior fly then, or both rows")
     parser.add_argument("--gammas", type=float, nargs="+", help="DAgger rows: discounts")
+    parser.add_argument("--self-play", type=int, nargs="+", metavar="SEED", default=[],
+                        help="MCTS self-play rows, one per training seed")
     args = parser.parse_args()
     with eval_seeds_locked():
         run(args)
@@ -105,6 +115,8 @@ def run(args) -> None:
         weak_rows(args)
     if args.strong:
         strong_rows(args)
+    if args.self_play:
+        self_play_rows(args.self_play)
 
 
 def bar_pass_rate(diff: np.ndarray, seeds: int = 100, draws: int = 1000, floor: float = -5.0) -> float:
@@ -176,6 +188,33 @@ def weak_rows(args) -> None:
                       "rebuild": rebuild.row(),
                       "decisions/s": [round(rec_a["decisions"] / rec_a["seconds"], 1),
                                       round(rec_b["decisions"] / rec_b["seconds"], 1)]}), flush=True)
+
+
+def with_training_seed(config: SelfPlayConfig, k: int) -> SelfPlayConfig:
+    """``config`` for training seed ``k``: its own minibatches, planned seeds and simulator noise."""
+    if k < 0:
+        raise SystemExit(f"training seeds are >= 0, got {k}")
+    return dataclasses.replace(config, seed=k, seed_offset=config.seed_offset + 1000 * k,
+                               mcts=dataclasses.replace(config.mcts, seed=config.mcts.seed + k))
+
+
+def self_play_rows(training_seeds: list[int]) -> None:
+    expert, _ = load_expert(progress=False)
+    prior, _ = weak_prior(expert)
+    seeds = dev_seeds(100, start=100)
+    base = evaluate(prior, "weak prior", seeds=seeds)
+    lifts = []
+    for k in training_seeds:
+        net, _, history = train_self_play(prior, with_training_seed(SELF_PLAY, k), progress=False)
+        r = evaluate(net, f"MCTS net, seed {k}", seeds=seeds)
+        diff = compare(r, base)
+        lifts.append(diff.mean)
+        print(json.dumps({"self-play training seed": k, "weak prior": round(base.mean, 1), **r.row(),
+                          "vs weak prior": str(diff), "kept generation": history["best_generation"],
+                          "dev means by generation (first 30 dev seeds)": [round(m) for m in history["dev_mean"]],
+                          "minutes": round(history["wall_seconds"] / 60, 1)}), flush=True)
+    print(json.dumps({"self-play lift over training seeds": [round(x, 1) for x in lifts],
+                      "mean": round(float(np.mean(lifts)), 1), "seeds": "DEV_SEEDS[100:200]"}), flush=True)
 
 
 if __name__ == "__main__":

@@ -706,7 +706,10 @@ def train_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(),
 PLANNER = MCTSConfig(simulations=16, rollout_steps=0, leaf_value="value", gamma=0.99)
 PLANNERS = {"weak prior": dataclasses.replace(PLANNER, prior_temperature=4.0),
             "DAgger": dataclasses.replace(PLANNER, prior_temperature=0.5, search_in_contact=False, gamma=1.0)}
+# Self-play's targets are the visit counts sharpened (N ** 5): fitted to the raw counts, the greedy
+# network got worse than its start on development seeds (benchmarks/mcts.py --self-play 0 1 2).
 SELF_PLAY = SelfPlayConfig(generations=6, trained_temperature=1.0,   # a net trained on search is trusted as it is
+                           target_temperature=0.2,
                            mcts=dataclasses.replace(PLANNERS["weak prior"], root_noise=0.25))
 
 

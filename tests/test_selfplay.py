@@ -199,11 +199,9 @@ def test_runs_trained_two_at_a_time_equal_runs_trained_alone(tmp_path, monkeypat
     configs = {"a": one, "b": dataclasses.replace(one, seed=1)}
     together = selfplay.load_selfplays(start, expert, configs, progress=False)   # trained in two workers
     assert list(together) == ["a", "b"] and len(list(tmp_path.glob("selfplay-*.pt"))) == 2
-    for name, config in configs.items():
+    monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path / "alone"))    # an empty cache: each run trained again,
+    for name, config in configs.items():                              # alone, in this process
         agent, history, league = together[name]
-        (tmp_path / "moved").mkdir(exist_ok=True)
-        for f in tmp_path.glob("selfplay-*.pt"):      # trained again, alone, in this process
-            f.rename(tmp_path / "moved" / f.name)
         alone, alone_history, _ = selfplay.load_selfplay(start, expert, config, progress=False)
         for (k, v), w in zip(agent.state_dict().items(), alone.state_dict().values()):
             assert torch.equal(v, w), k

@@ -9,6 +9,9 @@ simulation budget, subtree reuse against rebuilding, all on development seeds.
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --contact both --gammas 0.99
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --gammas 0.99 1
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2     # MCTS self-play, 3 training seeds
+    # the same with one setting of mcts.SELF_PLAY changed (how its recipe was chosen, chapter 7):
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe target_temperature=1
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe trained_temperature=none
 
 Prints, one JSON line each:
 * snapshot+restore pairs per second beside the raw step rate (Gymnasium's
@@ -37,7 +40,10 @@ Prints, one JSON line each:
   episodes' seeds and its simulators' noise; K = 0 is the chapter's run), the
   kept network flown greedily on development seeds 100-199 (not the ones that
   picked its generation), paired against the weak prior: the method's lift
-  over several training seeds.
+  over several training seeds. ``--recipe FIELD=VALUE ...`` changes settings of
+  ``mcts.SELF_PLAY`` for these rows (``mcts.FIELD=VALUE`` for its planner's;
+  ``none`` for None), so that a recipe is compared with the course's on the
+  same training seeds and the same development seeds.
 Everything runs with the evaluation seeds locked; planner runs are cached
 artifacts (the chapter reuses those with the same configuration).
 """
@@ -104,7 +110,10 @@ def main() -> None:
     parser.add_argument("--gammas", type=float, nargs="+", help="DAgger rows: discounts")
     parser.add_argument("--self-play", type=int, nargs="+", metavar="SEED", default=[],
                         help="MCTS self-play rows, one per training seed")
+    parser.add_argument("--recipe", nargs="+", metavar="FIELD=VALUE", default=[],
+                        help="self-play rows: settings of mcts.SELF_PLAY to change (mcts.FIELD for its planner's)")
     args = parser.parse_args()
+    args.recipe = recipe(args.recipe)
     with eval_seeds_locked():
         run(args)
 
@@ -116,7 +125,7 @@ def run(args) -> None:
     if args.strong:
         strong_rows(args)
     if args.self_play:
-        self_play_rows(args.self_play)
+        self_play_rows(args.self_play, args.recipe)
 
 
 def bar_pass_rate(diff: np.ndarray, seeds: int = 100, draws: int = 1000, floor: float = -5.0) -> float:
@@ -190,6 +199,35 @@ def weak_rows(args) -> None:
                                       round(rec_b["decisions"] / rec_b["seconds"], 1)]}), flush=True)
 
 
+def recipe(settings: list[str]) -> SelfPlayConfig:
+    """``mcts.SELF_PLAY`` with ``FIELD=VALUE`` settings changed (``mcts.FIELD=VALUE``: its planner's)."""
+    config = SELF_PLAY
+    for item in settings:
+        name, sep, text = item.partition("=")
+        inner = name.startswith("mcts.")
+        target = config.mcts if inner else config
+        field = name.removeprefix("mcts.")
+        known = {f.name for f in dataclasses.fields(target)}
+        if not sep or field not in known or field in ("mcts", "seed"):
+            raise SystemExit(f"--recipe takes FIELD=VALUE, FIELD one of {sorted(known - {'mcts', 'seed'})} "
+                             f"(or mcts.FIELD of MCTSConfig; the seeds come from --self-play), got {item!r}")
+        old = getattr(target, field)
+        try:
+            if text.lower() == "none":
+                value = None
+            elif isinstance(old, bool):
+                value = {"true": True, "false": False}[text.lower()]
+            elif isinstance(old, (int, float, str)) or old is None:
+                value = (float if old is None else type(old))(text)
+            else:
+                raise SystemExit(f"--recipe cannot set {name} (a {type(old).__name__})")
+            changed = dataclasses.replace(target, **{field: value})
+        except (KeyError, ValueError, TypeError) as err:
+            raise SystemExit(f"--recipe {item!r}: {err}") from None
+        config = dataclasses.replace(config, mcts=changed) if inner else changed
+    return config
+
+
 def with_training_seed(config: SelfPlayConfig, k: int) -> SelfPlayConfig:
     """``config`` for training seed ``k``: its own minibatches, planned seeds and simulator noise."""
     if k < 0:
@@ -198,23 +236,31 @@ def with_training_seed(config: SelfPlayConfig, k: int) -> SelfPlayConfig:
                                mcts=dataclasses.replace(config.mcts, seed=config.mcts.seed + k))
 
 
-def self_play_rows(training_seeds: list[int]) -> None:
+def self_play_rows(training_seeds: list[int], config: SelfPlayConfig = SELF_PLAY) -> None:
     expert, _ = load_expert(progress=False)
     prior, _ = weak_prior(expert)
     seeds = dev_seeds(100, start=100)
     base = evaluate(prior, "weak prior", seeds=seeds)
     lifts = []
     for k in training_seeds:
-        net, _, history = train_self_play(prior, with_training_seed(SELF_PLAY, k), progress=False)
+        net, _, history = train_self_play(prior, with_training_seed(config, k), progress=False)
         r = evaluate(net, f"MCTS net, seed {k}", seeds=seeds)
         diff = compare(r, base)
         lifts.append(diff.mean)
         print(json.dumps({"self-play training seed": k, "weak prior": round(base.mean, 1), **r.row(),
                           "vs weak prior": str(diff), "kept generation": history["best_generation"],
-                          "dev means by generation (first 30 dev seeds)": [round(m) for m in history["dev_mean"]],
+                          f"dev means by generation (first {config.dev_episodes} dev seeds)":
+                              [round(m) for m in history["dev_mean"]],
+                          f"planner's means by generation (its {config.episodes} planned episodes)":
+                              [round(m) for m in history["planned_mean"]],
                           "minutes": round(history["wall_seconds"] / 60, 1)}), flush=True)
+    changed = {**{f.name: getattr(config, f.name) for f in dataclasses.fields(config)
+                  if f.name != "mcts" and getattr(config, f.name) != getattr(SELF_PLAY, f.name)},
+               **{f"mcts.{f.name}": getattr(config.mcts, f.name) for f in dataclasses.fields(config.mcts)
+                  if getattr(config.mcts, f.name) != getattr(SELF_PLAY.mcts, f.name)}}
     print(json.dumps({"self-play lift over training seeds": [round(x, 1) for x in lifts],
-                      "mean": round(float(np.mean(lifts)), 1), "seeds": "DEV_SEEDS[100:200]"}), flush=True)
+                      "mean": round(float(np.mean(lifts)), 1), "seeds": "DEV_SEEDS[100:200]",
+                      "recipe": changed or "mcts.SELF_PLAY"}), flush=True)
 
 
 if __name__ == "__main__":

@@ -72,6 +72,7 @@ class MCTSConfig:
     solver_iterations: tuple[int, int] = (15, 5)  # Box2D's in free flight (the full 180, 60 near the ground)
     seed: int = 0                  # the simulators' own noise, and the Dirichlet draws
     search_in_contact: bool = True  # False: while a leg touches, the prior's greedy action, no search
+    fly_prior: float = 0.0         # chance that the real step takes the prior's greedy action (search labels it)
 
     def __post_init__(self):
         if int(self.simulations) < 1:
@@ -91,6 +92,8 @@ class MCTSConfig:
             raise ValueError(f"solver_iterations are two counts >= 1, got {self.solver_iterations}")
         if not 0.0 <= self.root_noise < 1.0:
             raise ValueError(f"root_noise must lie in [0, 1), got {self.root_noise}")
+        if not 0.0 <= self.fly_prior <= 1.0:
+            raise ValueError(f"fly_prior must lie in [0, 1], got {self.fly_prior}")
 
 
 # ------------------------------------------------------------ the network side
@@ -235,6 +238,8 @@ class _Tree:
         self.root: Node | None = None
         self.root_snap = None
         self.bounds = MinMax()
+        self.greedy = 0             # the prior's own choice at the real state (set with each new root)
+        self.coin = np.random.default_rng([config.seed, int(seed), 1])   # who flies a step (fly_prior)
         self.trace = {"obs": [obs.copy()], "act": [], "rew": [], "visits": [], "priors": [], "values": []}
         self.terminated = self.truncated = False
 
@@ -297,6 +302,7 @@ def _new_roots(live: list[_Tree], net, config: MCTSConfig) -> list[_Tree]:
     priors = softened_priors(net(np.stack([tr.obs for tr in live])), config.prior_temperature)
     searched = []
     for tr, p in zip(live, priors):
+        tr.greedy = int(np.argmax(p))
         if not config.search_in_contact and _touching(tr):
             tr.root = Node(p)
             continue
@@ -357,9 +363,14 @@ def _simulate(live: list[_Tree], net, value_fn, config: MCTSConfig) -> None:
 
 
 def _act(tr: _Tree, config: MCTSConfig, max_steps: int) -> None:
-    """Take the most visited root action in the real env (ties: the higher prior)."""
+    """Take the most visited root action in the real env (ties: the higher prior), or, with
+    chance ``config.fly_prior``, the prior's greedy action: the network flies and search
+    only labels the states it visits, as DAgger's expert does (the visits are recorded
+    either way)."""
     root = tr.root
     a = int(np.lexsort((root.prior, root.N))[-1])
+    if config.fly_prior > 0 and (config.fly_prior >= 1 or tr.coin.random() < config.fly_prior):
+        a = tr.greedy
     tr.trace["visits"].append(root.N.copy())
     tr.trace["priors"].append(root.prior.copy())
     tr.trace["values"].append(root.q())
@@ -707,7 +718,8 @@ PLANNER = MCTSConfig(simulations=16, rollout_steps=0, leaf_value="value", gamma=
 PLANNERS = {"weak prior": dataclasses.replace(PLANNER, prior_temperature=4.0),
             "DAgger": dataclasses.replace(PLANNER, prior_temperature=0.5, search_in_contact=False, gamma=1.0)}
 # Self-play's targets are the visit counts sharpened (N ** 5): fitted to the raw counts, the greedy
-# network got worse than its start on development seeds (benchmarks/mcts.py --self-play 0 1 2).
+# network got worse than its start on development seeds (benchmarks/mcts.py --self-play 0 1 2). The other
+# settings tried there, one at a time over 3 training seeds (--recipe FIELD=VALUE), did no better.
 SELF_PLAY = SelfPlayConfig(generations=6, trained_temperature=1.0,   # a net trained on search is trusted as it is
                            target_temperature=0.2,
                            mcts=dataclasses.replace(PLANNERS["weak prior"], root_noise=0.25))

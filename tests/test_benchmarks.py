@@ -168,3 +168,20 @@ def test_finetune_flies_like_run_episodes_and_trains_on_dev_seeds_only(reset_see
     assert row["bar met (median)"] is False
     used = {s for s in reset_seeds if s is not None}
     assert used and not used & set(EVAL_SEEDS)
+
+
+def test_mcts_benchmark_recipe_changes_one_setting_and_refuses_bad_ones():
+    from lunarlab.mcts import SELF_PLAY
+
+    bench = load_benchmark("mcts")
+    assert bench.recipe([]) == SELF_PLAY
+    changed = bench.recipe(["episodes=16", "trained_temperature=none", "mcts.simulations=32", "mcts.reuse=false"])
+    assert (changed.episodes, changed.trained_temperature) == (16, None)
+    assert (changed.mcts.simulations, changed.mcts.reuse, changed.mcts.root_noise) == (32, False, SELF_PLAY.mcts.root_noise)
+    assert changed.target_temperature == SELF_PLAY.target_temperature
+    for bad, says in [("bogus=1", "FIELD=VALUE"), ("episodes", "FIELD=VALUE"), ("seed=3", "--self-play"),
+                      ("mcts.seed=3", "--self-play"), ("episodes=x", "invalid literal"),
+                      ("generations=9", "1..6"), ("mcts.reuse=maybe", "maybe"),
+                      ("mcts.solver_iterations=3", "cannot set")]:
+        with pytest.raises(SystemExit, match=says):
+            bench.recipe([bad])

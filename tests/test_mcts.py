@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -61,7 +63,8 @@ def test_backup_adds_rewards_up_the_path_and_puct_prefers_the_prior_when_untried
 
 def test_config_rejects_bad_values():
     for bad in (dict(simulations=0), dict(prior_temperature=0), dict(rollout_policy="random"),
-                dict(leaf_value="critic"), dict(gamma=0.0), dict(root_noise=1.0)):
+                dict(leaf_value="critic"), dict(gamma=0.0), dict(root_noise=1.0), dict(fly_prior=1.5),
+                dict(fly_prior=-0.1)):
         with pytest.raises(ValueError):
             MCTSConfig(**bad)
     with pytest.raises(ValueError, match="value network"):
@@ -203,6 +206,23 @@ def test_without_search_in_contact_the_prior_flies_while_a_leg_touches():
     assert out.simulations == 4 * int((~touching).sum())
     with pytest.raises(ValueError, match="no visit target"):
         visit_targets(visits)
+
+
+def test_with_fly_prior_the_network_flies_and_search_only_labels():
+    net = small_net(3)
+    config = MCTSConfig(simulations=6, rollout_steps=3)
+    searched = plan_episodes(net, [7, 8], config, max_steps=120)
+    flown = plan_episodes(net, [7, 8], dataclasses.replace(config, fly_prior=1.0), max_steps=120)
+    half = plan_episodes(net, [7, 8], dataclasses.replace(config, fly_prior=0.5), max_steps=120)
+    for out in (searched, flown, half):
+        assert all(v.sum(axis=1).min() >= 6 for v in out.visits)        # every step searched and labelled
+    obs = [e.observations[:-1] for e in flown.episodes]
+    assert all(np.array_equal(e.actions, scores_of(net, o).argmax(axis=1)) for e, o in zip(flown.episodes, obs))
+    most_visited = lambda out: np.array([np.lexsort((p, v))[-1] for v, p in   # ties: the higher prior
+                                         zip(np.concatenate(out.visits), np.concatenate(out.priors))])
+    taken = lambda out: np.concatenate([e.actions for e in out.episodes])
+    assert np.array_equal(taken(searched), most_visited(searched))     # by default search flies
+    assert 0 < np.mean(taken(half) != most_visited(half)) < np.mean(taken(flown) != most_visited(flown))
 
 
 def test_parallel_planning_gives_the_same_episodes_as_one_process():

@@ -113,7 +113,7 @@ def main() -> None:
     parser.add_argument("--recipe", nargs="+", metavar="FIELD=VALUE", default=[],
                         help="self-play rows: settings of mcts.SELF_PLAY to change (mcts.FIELD for its planner's)")
     args = parser.parse_args()
-    args.recipe = recipe(args.recipe)
+    args.config = recipe(args.recipe)      # bad settings stop here, before any run
     with eval_seeds_locked():
         run(args)
 
@@ -125,7 +125,7 @@ def run(args) -> None:
     if args.strong:
         strong_rows(args)
     if args.self_play:
-        self_play_rows(args.self_play, args.recipe)
+        self_play_rows(args.self_play, args.config, args.recipe)
 
 
 def bar_pass_rate(diff: np.ndarray, seeds: int = 100, draws: int = 1000, floor: float = -5.0) -> float:
@@ -236,7 +236,9 @@ def with_training_seed(config: SelfPlayConfig, k: int) -> SelfPlayConfig:
                                mcts=dataclasses.replace(config.mcts, seed=config.mcts.seed + k))
 
 
-def self_play_rows(training_seeds: list[int], config: SelfPlayConfig = SELF_PLAY) -> None:
+def self_play_rows(training_seeds: list[int], config: SelfPlayConfig = SELF_PLAY,
+                   settings: list[str] = ()) -> None:
+    """One row per training seed of ``config`` (``settings``: what ``--recipe`` changed in it)."""
     expert, _ = load_expert(progress=False)
     prior, _ = weak_prior(expert)
     seeds = dev_seeds(100, start=100)
@@ -254,13 +256,9 @@ def self_play_rows(training_seeds: list[int], config: SelfPlayConfig = SELF_PLAY
                           f"planner's means by generation (its {config.episodes} planned episodes)":
                               [round(m) for m in history["planned_mean"]],
                           "minutes": round(history["wall_seconds"] / 60, 1)}), flush=True)
-    changed = {**{f.name: getattr(config, f.name) for f in dataclasses.fields(config)
-                  if f.name != "mcts" and getattr(config, f.name) != getattr(SELF_PLAY, f.name)},
-               **{f"mcts.{f.name}": getattr(config.mcts, f.name) for f in dataclasses.fields(config.mcts)
-                  if getattr(config.mcts, f.name) != getattr(SELF_PLAY.mcts, f.name)}}
     print(json.dumps({"self-play lift over training seeds": [round(x, 1) for x in lifts],
                       "mean": round(float(np.mean(lifts)), 1), "seeds": "DEV_SEEDS[100:200]",
-                      "recipe": changed or "mcts.SELF_PLAY"}), flush=True)
+                      "recipe": list(settings) or "mcts.SELF_PLAY"}), flush=True)
 
 
 if __name__ == "__main__":

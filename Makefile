@@ -8,7 +8,7 @@ export PYTHONHASHSEED := 0
 export SDL_VIDEODRIVER := dummy
 unexport MPLBACKEND
 
-.PHONY: book test unit nbval html browser notebooks student lab clean clean-cache help
+.PHONY: book test unit unit-student unit-library nbval html browser notebooks student lab clean clean-cache help
 
 help:
 	@echo "make book      set up, then build the HTML book into _build/html"
@@ -56,8 +56,19 @@ book: html
 	@echo
 	@echo "The book is built. Open $(CURDIR)/_build/html/index.html in a browser."
 
+# The unit tests in two processes side by side: the student edition of every chapter with
+# exercises, graded untouched (in a fresh clone this trains the models of chapters 1-7), and
+# all the others. Each prints its output when it ends.
+STUDENT_RUN := tests/test_book.py::test_student_edition_runs_to_the_end_and_reports_unattempted
 unit: $(BIN)/.installed
-	$(BIN)/python -m pytest -q tests --ignore=tests/test_browser.py
+	@echo "unit tests: the student edition's run (it trains the models a fresh clone lacks) beside the library's tests"
+	$(MAKE) --no-print-directory -j2 --output-sync=target unit-student unit-library
+
+unit-student: $(BIN)/.installed
+	$(BIN)/python -m pytest -q $(STUDENT_RUN)
+
+unit-library: $(BIN)/.installed
+	$(BIN)/python -m pytest -q tests --ignore=tests/test_browser.py --deselect $(STUDENT_RUN)
 
 nbval: $(BIN)/.installed
 	$(BIN)/python -m pytest -q --nbval-lax --nbval-current-env --nbval-cell-timeout=1800 -p no:cacheprovider $$($(BIN)/python -c "from lunarlab.book import chapters; print(' '.join(str(p) for p in chapters()))")
@@ -65,7 +76,14 @@ nbval: $(BIN)/.installed
 browser: $(BIN)/.installed
 	$(BIN)/python -m pytest -q -rs tests/test_browser.py
 
-test: unit nbval html browser
+# After the unit tests (whose student-edition run trains chapters 1-7 in a fresh clone), nbval
+# and the -W build execute every chapter side by side, one core each; whichever reaches a model
+# still missing (chapter 8's, in a fresh clone) trains it while the other waits for it. Each
+# prints its output when it ends.
+test: unit
+	@echo "nbval and the -W build, side by side"
+	$(MAKE) --no-print-directory -j2 --output-sync=target nbval html
+	$(MAKE) --no-print-directory browser
 
 clean:
 	rm -rf _build

@@ -14,6 +14,9 @@ keys its results by the old code (and warns that the file on disk changed),
 instead of storing old results under the new code's key. Entries are written atomically (a crash
 mid-write leaves no half file) and loaded with ``torch.load(weights_only=True)``;
 an entry that cannot be read is rebuilt, with a warning.
+Two processes that ask for the same missing artifact at once (nbval beside the
+book build) build it once: the second waits on a lock file (``.locks/`` in the
+cache folder) and then loads what the first saved.
 
 An artifact is a dict that ``torch.save`` can store under ``weights_only``:
 tensors, state dicts, numbers, strings, and lists/tuples/dicts of them.
@@ -40,6 +43,7 @@ from types import ModuleType
 from typing import Any, Callable, Iterable
 
 import torch
+from filelock import FileLock, Timeout
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
 
@@ -205,6 +209,9 @@ def _default_code() -> list[ModuleType]:
     return [envs, nets, rollout]
 
 
+LOCKS = ".locks"   # inside the cache folder: one lock file per artifact ever built
+
+
 def cached(name: str, config: Any, build: Callable[[Any], dict],
            code: Iterable[ModuleType | Callable] = (), refresh: bool = False) -> dict:
     """Return ``build(config)``, computed once per (name, config, code) and then read from disk.
@@ -218,20 +225,46 @@ def cached(name: str, config: Any, build: Callable[[Any], dict],
     code = [*_default_code(), *code, build]
     _check_unchanged(key_modules(code))
     path = cache_dir() / f"{name}-{cache_key(name, config, code)}.pt"
-    if path.exists() and not refresh:
-        try:
-            artifact = torch.load(path, weights_only=True)
-            if not isinstance(artifact, dict):
-                raise TypeError(f"expected a dict, found {type(artifact).__name__}")
+    if not refresh and (artifact := _load(path)) is not None:
+        return artifact
+    # One builder per artifact: a second process (nbval beside the book build, say)
+    # that asks for it meanwhile waits for this one, then loads what it saved.
+    (path.parent / LOCKS).mkdir(exist_ok=True)
+    lock = FileLock(path.parent / LOCKS / f"{path.name}.lock")
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        from .progress import progress_enabled
+
+        if progress_enabled():  # as quiet as a progress bar in the book build and nbval
+            print(f"{path.name}: another process is building it; waiting for it", flush=True)
+        lock.acquire()
+    try:
+        if not refresh and (artifact := _load(path, warn=False)) is not None:  # built while we waited
             return artifact
-        except Exception as err:  # a damaged or foreign file: rebuild it
+        artifact = build(config)
+        if not isinstance(artifact, dict):
+            raise TypeError(f"build for {name!r} must return a dict, returned {type(artifact).__name__}")
+        save_atomic(artifact, path)
+        return artifact
+    finally:
+        lock.release()
+
+
+def _load(path: Path, warn: bool = True) -> dict | None:
+    """The artifact stored at ``path``; None if there is none or it cannot be read (``warn``: say so)."""
+    if not path.exists():
+        return None
+    try:
+        artifact = torch.load(path, weights_only=True)
+        if not isinstance(artifact, dict):
+            raise TypeError(f"expected a dict, found {type(artifact).__name__}")
+        return artifact
+    except Exception as err:  # a damaged or foreign file: rebuild it
+        if warn:
             warnings.warn(f"cached artifact {path.name} could not be loaded ({err}); rebuilding it",
-                          RuntimeWarning, stacklevel=2)
-    artifact = build(config)
-    if not isinstance(artifact, dict):
-        raise TypeError(f"build for {name!r} must return a dict, returned {type(artifact).__name__}")
-    save_atomic(artifact, path)
-    return artifact
+                          RuntimeWarning, stacklevel=3)
+        return None
 
 
 def save_atomic(obj: Any, path: Path) -> None:

@@ -1,4 +1,7 @@
 import dataclasses
+import multiprocessing
+import os
+import time
 import warnings
 
 import pytest
@@ -76,7 +79,7 @@ def test_failed_build_leaves_no_entry(tmp_cache):
 
     with pytest.raises(KeyboardInterrupt):
         artifacts.cached("thing", Cfg(), broken)
-    assert list(tmp_cache.iterdir()) == []
+    assert [p.name for p in tmp_cache.iterdir()] == [artifacts.LOCKS]  # no entry, no temporary file
 
 
 def test_bad_names_and_results():
@@ -141,3 +144,42 @@ def test_key_is_that_of_the_code_that_ran(tmp_path, monkeypatch):
                             if not (isinstance(f, artifacts._RecordingFinder) and f.package == "fakepkg")]
         for name in [m for m in sys.modules if m == "fakepkg" or m.startswith("fakepkg.")]:
             del sys.modules[name]
+
+
+def slow_build_that_logs(log):
+    def build(cfg):
+        with open(log, "a") as f:
+            f.write(f"{os.getpid()}\n")
+        time.sleep(1.0)
+        return {"weights": torch.arange(cfg.size)}
+
+    return build
+
+
+def test_two_processes_asking_at_once_build_it_once_and_both_get_it(tmp_cache):
+    log = tmp_cache / "builds.log"
+    build = slow_build_that_logs(log)
+
+    def ask():  # runs in a forked process: exit status 0 if it got the artifact
+        os._exit(0 if torch.equal(artifacts.cached("slow", Cfg(), build)["weights"], torch.arange(3)) else 1)
+
+    procs = [multiprocessing.get_context("fork").Process(target=ask) for _ in range(2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(timeout=60)
+    assert [p.exitcode for p in procs] == [0, 0]
+    assert len(log.read_text().split()) == 1, "the second process waited for the first one's build"
+    assert torch.equal(artifacts.cached("slow", Cfg(), build)["weights"], torch.arange(3))
+    assert len(log.read_text().split()) == 1
+
+
+def test_a_failed_build_frees_the_artifact_for_the_next_one():
+    def broken(cfg):
+        raise RuntimeError("out of fuel")
+
+    with pytest.raises(RuntimeError, match="out of fuel"):
+        artifacts.cached("fragile", Cfg(), broken)
+    build, calls = counting_build()
+    assert artifacts.cached("fragile", Cfg(), build)["history"] == [1.0, 2.0] and len(calls) == 1
+

@@ -1,11 +1,13 @@
 """The book's structure and its student edition."""
 
 import re
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import nbformat
 import pytest
-from nbclient import NotebookClient
 
 from lunarlab import book
 
@@ -60,16 +62,24 @@ def test_strip_solutions_removes_only_the_gated_block():
     assert book.strip_solutions(text) == "intro\n\n\noutro\n"
 
 
+def _graded(path):
+    """``python -m lunarlab check PATH``, as a student runs it."""
+    return subprocess.run([sys.executable, "-m", "lunarlab", "check", str(path)],
+                          capture_output=True, text=True, timeout=3 * 3600)
+
+
 def test_student_edition_runs_to_the_end_and_reports_unattempted(student_edition):
-    for path in book.chapters():
-        if "{exercise}" not in path.read_text():
-            continue
-        nb = nbformat.read(student_edition[path.stem], as_version=4)
-        NotebookClient(nb, timeout=1800, kernel_name="python3", resources={"metadata": {"path": str(ROOT / "book")}}).execute()
-        outputs = "".join(str(o.get("text", "")) + str(o.get("data", {}).get("text/plain", ""))
-                          for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
-        assert "not attempted yet" in outputs, f"{path.name}: unattempted exercise not reported"
-        assert "correct: all checks passed" not in outputs, path.name
+    """Every chapter with exercises, as the student gets it, graded untouched: each exercise
+    is reported not attempted, none wrong, and every other cell runs. Two chapters run at a
+    time; a model both need is trained once (the cache's lock), so a fresh clone trains here."""
+    chapters = [p for p in book.chapters() if "{exercise}" in p.read_text()]
+    with ThreadPoolExecutor(2) as pool:
+        runs = list(pool.map(_graded, [student_edition[p.stem] for p in chapters]))
+    for path, run in zip(chapters, runs):
+        exercises = len(re.findall(r"^`{3,}\{exercise\}", path.read_text(), re.M))
+        assert run.returncode == 0, f"{path.name}: {run.stdout}{run.stderr[-3000:]}"
+        assert run.stdout.rstrip().endswith(f"0 correct, 0 wrong, {exercises} not attempted"), \
+            f"{path.name}: {run.stdout}"
 
 
 def test_full_edition_notebooks_are_valid_and_complete(tmp_path):

@@ -65,7 +65,7 @@ unit: $(BIN)/.installed
 	$(MAKE) --no-print-directory -j2 --output-sync=target unit-student unit-library
 
 unit-student: $(BIN)/.installed
-	$(BIN)/python -m pytest -q $(STUDENT_RUN)
+	$(BIN)/python -m pytest -q -p no:cacheprovider $(STUDENT_RUN)
 
 unit-library: $(BIN)/.installed
 	$(BIN)/python -m pytest -q tests --ignore=tests/test_browser.py --deselect $(STUDENT_RUN)

@@ -227,8 +227,7 @@ def cached(name: str, config: Any, build: Callable[[Any], dict],
     path = cache_dir() / f"{name}-{cache_key(name, config, code)}.pt"
     if not refresh and (artifact := _load(path)) is not None:
         return artifact
-    # One builder per artifact: a second process (nbval beside the book build, say)
-    # that asks for it meanwhile waits for this one, then loads what it saved.
+    # one builder per artifact (see the module's docstring)
     (path.parent / LOCKS).mkdir(exist_ok=True)
     lock = FileLock(path.parent / LOCKS / f"{path.name}.lock")
     try:

@@ -182,4 +182,3 @@ def test_a_failed_build_frees_the_artifact_for_the_next_one():
         artifacts.cached("fragile", Cfg(), broken)
     build, calls = counting_build()
     assert artifacts.cached("fragile", Cfg(), build)["history"] == [1.0, 2.0] and len(calls) == 1
-

@@ -12,6 +12,8 @@ simulation budget, subtree reuse against rebuilding, all on development seeds.
     # the same with one setting of mcts.SELF_PLAY changed (how its recipe was chosen, chapter 7):
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe target_temperature=1
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe trained_temperature=none
+    # each run's learned value at the leaves of the weak prior's planner, against the prior's own value:
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --planner-value 32
 
 Prints, one JSON line each:
 * snapshot+restore pairs per second beside the raw step rate (Gymnasium's
@@ -43,7 +45,10 @@ Prints, one JSON line each:
   over several training seeds. ``--recipe FIELD=VALUE ...`` changes settings of
   ``mcts.SELF_PLAY`` for these rows (``mcts.FIELD=VALUE`` for its planner's;
   ``none`` for None), so that a recipe is compared with the course's on the
-  same training seeds and the same development seeds.
+  same training seeds and the same development seeds. ``--planner-value SIMS``
+  adds, per training seed, the weak prior's planner (SIMS simulations) with that
+  run's learned value at the leaves, paired against the same planner with the
+  prior's own value, on the same development seeds.
 Everything runs with the evaluation seeds locked; planner runs are cached
 artifacts (the chapter reuses those with the same configuration).
 """
@@ -112,8 +117,14 @@ def main() -> None:
                         help="MCTS self-play rows, one per training seed")
     parser.add_argument("--recipe", nargs="+", metavar="FIELD=VALUE", default=[],
                         help="self-play rows: settings of mcts.SELF_PLAY to change (mcts.FIELD for its planner's)")
+    parser.add_argument("--planner-value", type=int, metavar="SIMS",
+                        help="self-play rows: also fly the weak prior's planner with SIMS simulations, its leaves "
+                             "scored by each run's learned value, against the prior's own value")
     args = parser.parse_args()
     args.config = recipe(args.recipe)      # bad settings stop here, before any run
+    if args.planner_value is not None and (args.planner_value < 1 or not args.self_play):
+        raise SystemExit(f"--planner-value takes a number of simulations >= 1 and needs --self-play, "
+                         f"got {args.planner_value}")
     with eval_seeds_locked():
         run(args)
 
@@ -125,7 +136,7 @@ def run(args) -> None:
     if args.strong:
         strong_rows(args)
     if args.self_play:
-        self_play_rows(args.self_play, args.config, args.recipe)
+        self_play_rows(args.self_play, args.config, args.recipe, args.planner_value)
 
 
 def bar_pass_rate(diff: np.ndarray, seeds: int = 100, draws: int = 1000, floor: float = -5.0) -> float:
@@ -237,15 +248,24 @@ def with_training_seed(config: SelfPlayConfig, k: int) -> SelfPlayConfig:
 
 
 def self_play_rows(training_seeds: list[int], config: SelfPlayConfig = SELF_PLAY,
-                   settings: list[str] = ()) -> None:
-    """One row per training seed of ``config`` (``settings``: what ``--recipe`` changed in it)."""
+                   settings: list[str] = (), planner_sims: int | None = None) -> None:
+    """One row per training seed of ``config`` (``settings``: what ``--recipe`` changed in it).
+    With ``planner_sims``, each row also flies the weak prior's planner with that many
+    simulations and the run's learned value at the leaves, paired against the same
+    planner with the prior's own value (``prior_value``) on the same seeds."""
     expert, _ = load_expert(progress=False)
     prior, _ = weak_prior(expert)
     seeds = dev_seeds(100, start=100)
     base = evaluate(prior, "weak prior", seeds=seeds)
-    lifts = []
+    if planner_sims is not None:
+        planner = dataclasses.replace(PLANNERS["weak prior"], simulations=planner_sims)
+        with_prior_value, _ = planner_result(prior, f"MCTS {planner_sims}, the prior's value", seeds, planner,
+                                             value=prior_value(prior, planner.gamma)[0])
+        print(json.dumps({f"MCTS {planner_sims}, weak prior, the prior's own value": with_prior_value.row(),
+                          "vs weak prior": str(compare(with_prior_value, base))}), flush=True)
+    lifts, value_lifts = [], []
     for k in training_seeds:
-        net, _, history = train_self_play(prior, with_training_seed(config, k), progress=False)
+        net, value, history = train_self_play(prior, with_training_seed(config, k), progress=False)
         r = evaluate(net, f"MCTS net, seed {k}", seeds=seeds)
         diff = compare(r, base)
         lifts.append(diff.mean)
@@ -256,6 +276,16 @@ def self_play_rows(training_seeds: list[int], config: SelfPlayConfig = SELF_PLAY
                           f"planner's means by generation (its {config.episodes} planned episodes)":
                               [round(m) for m in history["planned_mean"]],
                           "minutes": round(history["wall_seconds"] / 60, 1)}), flush=True)
+        if planner_sims is not None:
+            planned, _ = planner_result(prior, f"MCTS {planner_sims}, self-play value {k}", seeds, planner,
+                                        value=value)
+            gain = compare(planned, with_prior_value)
+            value_lifts.append(gain.mean)
+            print(json.dumps({f"MCTS {planner_sims}, weak prior, training seed {k}'s learned value": planned.row(),
+                              "vs the prior's own value": str(gain)}), flush=True)
+    if value_lifts:
+        print(json.dumps({"learned value over the prior's, by training seed": [round(x, 1) for x in value_lifts],
+                          "mean": round(float(np.mean(value_lifts)), 1), "seeds": "DEV_SEEDS[100:200]"}), flush=True)
     print(json.dumps({"self-play lift over training seeds": [round(x, 1) for x in lifts],
                       "mean": round(float(np.mean(lifts)), 1), "seeds": "DEV_SEEDS[100:200]",
                       "recipe": list(settings) or "mcts.SELF_PLAY"}), flush=True)

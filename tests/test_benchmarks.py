@@ -185,3 +185,12 @@ def test_mcts_benchmark_recipe_changes_one_setting_and_refuses_bad_ones():
                       ("mcts.solver_iterations=3", "cannot set")]:
         with pytest.raises(SystemExit, match=says):
             bench.recipe([bad])
+
+
+@pytest.mark.parametrize("argv", [["--planner-value", "32"], ["--self-play", "0", "--planner-value", "0"]])
+def test_mcts_benchmark_planner_value_needs_self_play_and_a_budget(monkeypatch, argv):
+    bench = load_benchmark("mcts")
+    monkeypatch.setattr("sys.argv", ["mcts.py", *argv])
+    monkeypatch.setattr(bench, "run", lambda args: pytest.fail("ran despite a bad --planner-value"))
+    with pytest.raises(SystemExit, match="--planner-value takes"):
+        bench.main()

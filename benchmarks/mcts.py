@@ -12,6 +12,8 @@ simulation budget, subtree reuse against rebuilding, all on development seeds.
     # the same with one setting of mcts.SELF_PLAY changed (how its recipe was chosen, chapter 7):
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe target_temperature=1
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe trained_temperature=none
+    # the weak prior's planner holding each action for K steps (how mcts.PLANNERS["weak prior"].repeat was chosen):
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --repeats 1 2 4 8 --repeat-noise 0 1
     # each run's learned value at the leaves of the weak prior's planner, against the prior's own value:
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --planner-value 32
 
@@ -25,6 +27,10 @@ Prints, one JSON line each:
   difference to the prior, decisions per second (wall time, planning split
   over the cores);
 * reuse against rebuild at the same budget, paired on the same seeds;
+* with ``--repeats K ...``: the weak prior's planner (``--repeat-budget`` simulations per
+  decision) holding each action for K steps, on development seeds 100-199, paired against
+  holding for 1 step, once per planner noise seed (``--repeat-noise``), with steps and
+  decisions per second;
 * with ``--strong N``: chapter 5's DAgger student as the prior, on N
   development seeds that no other row uses (from the 201st on), with
   ``mcts.PLANNERS["DAgger"]`` or, for each setting given, each of its values
@@ -117,6 +123,11 @@ def main() -> None:
                         help="MCTS self-play rows, one per training seed")
     parser.add_argument("--recipe", nargs="+", metavar="FIELD=VALUE", default=[],
                         help="self-play rows: settings of mcts.SELF_PLAY to change (mcts.FIELD for its planner's)")
+    parser.add_argument("--repeats", type=int, nargs="+", metavar="K", default=[],
+                        help="weak prior's planner holding each action for K steps, on development seeds 100-199")
+    parser.add_argument("--repeat-budget", type=int, default=32, help="--repeats rows: simulations per decision")
+    parser.add_argument("--repeat-noise", type=int, nargs="+", default=[0], metavar="SEED",
+                        help="--repeats rows: the planner's own noise seeds (MCTSConfig.seed), one set of rows each")
     parser.add_argument("--planner-value", type=int, metavar="SIMS",
                         help="self-play rows: also fly the weak prior's planner with SIMS simulations, its leaves "
                              "scored by each run's learned value, against the prior's own value")
@@ -125,6 +136,9 @@ def main() -> None:
     if args.planner_value is not None and (args.planner_value < 1 or not args.self_play):
         raise SystemExit(f"--planner-value takes a number of simulations >= 1 and needs --self-play, "
                          f"got {args.planner_value}")
+    if any(k < 1 for k in args.repeats) or args.repeat_budget < 1:
+        raise SystemExit(f"--repeats takes step counts >= 1 and --repeat-budget simulations >= 1, "
+                         f"got {args.repeats} and {args.repeat_budget}")
     with eval_seeds_locked():
         run(args)
 
@@ -133,6 +147,8 @@ def run(args) -> None:
     print(json.dumps(simulator_speed()), flush=True)
     if args.budgets:
         weak_rows(args)
+    if args.repeats:
+        repeat_rows(args.repeats, args.repeat_budget, args.repeat_noise)
     if args.strong:
         strong_rows(args)
     if args.self_play:
@@ -167,7 +183,7 @@ def strong_rows(args) -> None:
                 config = dataclasses.replace(course, prior_temperature=t, search_in_contact=search_in_contact,
                                              gamma=gamma)
                 r, rec = planner_result(dagger, "MCTS, DAgger prior", seeds, config, value=value)
-                overrode = sum(len(overrides(dagger, e)) for e in rec["episodes"]) / rec["decisions"]
+                overrode = sum(len(overrides(dagger, e)) for e in rec["episodes"]) / rec["steps"]
                 searched = rec["simulations"] / config.simulations / rec["decisions"]
                 diff = r.returns - alone.returns
                 passes = ({"bar passes on 100 of these seeds": f"{100 * bar_pass_rate(diff):.1f}% of 1000 draws"}
@@ -208,6 +224,28 @@ def weak_rows(args) -> None:
                       "rebuild": rebuild.row(),
                       "decisions/s": [round(rec_a["decisions"] / rec_a["seconds"], 1),
                                       round(rec_b["decisions"] / rec_b["seconds"], 1)]}), flush=True)
+
+
+def repeat_rows(repeats: list[int], sims: int, noise_seeds: list[int]) -> None:
+    """The weak prior's planner (``sims`` simulations per decision) holding each action for
+    K steps, per K, paired against the same planner with K = 1 on development seeds 100-199,
+    once per planner noise seed."""
+    expert, _ = load_expert(progress=False)
+    prior, _ = weak_prior(expert)
+    seeds = dev_seeds(100, start=100)
+    base = evaluate(prior, "weak prior", seeds=seeds)
+    value, _ = prior_value(prior, PLANNERS["weak prior"].gamma)
+    for noise in noise_seeds:
+        planner = dataclasses.replace(PLANNERS["weak prior"], simulations=sims, seed=noise)
+        runs = {k: planner_result(prior, f"MCTS {sims}, held {k}", seeds, dataclasses.replace(planner, repeat=k),
+                                  value=value) for k in sorted(set(repeats) | {1})}
+        for k, (r, rec) in runs.items():
+            print(json.dumps({"held for": k, "planner noise seed": noise, "simulations per decision": sims,
+                              **r.row(), "vs weak prior": str(compare(r, base)),
+                              "vs held for 1": str(compare(r, runs[1][0])) if k != 1 else "",
+                              "steps/s": round(rec["steps"] / rec["seconds"], 1),
+                              "decisions/s": round(rec["decisions"] / rec["seconds"], 1),
+                              "seeds": "DEV_SEEDS[100:200]"}), flush=True)
 
 
 def recipe(settings: list[str]) -> SelfPlayConfig:

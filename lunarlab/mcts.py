@@ -23,6 +23,12 @@ root action. The priors are the network's softmax of ``logits / temperature``:
 a cloned policy is too sure of itself (its top action often has probability
 0.97 or more), and with sharp priors PUCT never tries anything else.
 
+With ``repeat = k`` every action is held for k steps, in the tree (an edge is
+k physics steps, its reward their discounted sum) and in the real world (the
+search runs once per k steps; each held step records the visits of the
+decision that chose it). The same simulations then look k times further
+ahead in time, at 1/k of the search per step.
+
 Many episodes are planned in lockstep, one tree per episode: each round
 selects and expands in every tree, then every rollout step is one batched
 network call over all trees. Between real steps the subtree under the action
@@ -73,10 +79,13 @@ class MCTSConfig:
     seed: int = 0                  # the simulators' own noise, and the Dirichlet draws
     search_in_contact: bool = True  # False: while a leg touches, the prior's greedy action, no search
     fly_prior: float = 0.0         # chance that the real step takes the prior's greedy action (search labels it)
+    repeat: int = 1                # each action is held for this many steps, in the tree and in the real world
 
     def __post_init__(self):
         if int(self.simulations) < 1:
             raise ValueError(f"simulations must be at least 1, got {self.simulations}")
+        if int(self.repeat) < 1:
+            raise ValueError(f"repeat must be at least 1, got {self.repeat}")
         if int(self.rollout_steps) < 0:
             raise ValueError(f"rollout_steps must be >= 0, got {self.rollout_steps}")
         for name in ("c_puct", "prior_temperature", "dirichlet_alpha"):
@@ -182,16 +191,23 @@ def puct_scores(node: Node, bounds: MinMax, c_puct: float) -> np.ndarray:
                      for na, wa, pa in zip(n, w, p)])
 
 
-def select(root: Node, sim: Simulator, bounds: MinMax, c_puct: float):
+def select(root: Node, sim: Simulator, bounds: MinMax, c_puct: float, repeat: int = 1, gamma: float = 1.0):
     """Step the simulator from the root along the highest PUCT scores to the first
-    untried action, or until the episode ends. Returns the path of (node, action)
-    pairs, the rewards met on it, the last observation and whether the episode ended."""
+    untried action, or until the episode ends; each action is held for ``repeat``
+    steps, and an edge's reward is their discounted sum. Returns the path of (node,
+    action) pairs, the rewards met on it, the last observation and whether the episode ended."""
     path, rewards, node = [], [], root
     while True:
         a = int(np.argmax(puct_scores(node, bounds, c_puct)))
-        obs, r, terminated, truncated = sim.step(a)
+        r_edge, discount = 0.0, 1.0
+        for _ in range(repeat):
+            obs, r, terminated, truncated = sim.step(a)
+            r_edge += discount * r
+            discount *= gamma
+            if terminated or truncated:
+                break
         path.append((node, a))
-        rewards.append(r)
+        rewards.append(r_edge)
         child = node.children[a]
         if terminated or truncated or child is None:
             return path, rewards, obs, terminated or truncated
@@ -323,7 +339,7 @@ def _simulate(live: list[_Tree], net, value_fn, config: MCTSConfig) -> None:
     paths, rewards, obs, alive = [], [], [], []
     for tr in live:
         tr.sim.restore(tr.root_snap)
-        path, rs, o, ended = select(tr.root, tr.sim, tr.bounds, config.c_puct)
+        path, rs, o, ended = select(tr.root, tr.sim, tr.bounds, config.c_puct, config.repeat, config.gamma)
         paths.append(path)
         rewards.append(rs)
         obs.append(o)
@@ -359,7 +375,7 @@ def _simulate(live: list[_Tree], net, value_fn, config: MCTSConfig) -> None:
             if alive[i]:
                 returns[i] += discount[i] * float(v[i])
     for tr, path, rs, g in zip(live, paths, rewards, returns):
-        backup(path, rs, g, tr.bounds, config.gamma)
+        backup(path, rs, g, tr.bounds, config.gamma ** config.repeat)
 
 
 def _act(tr: _Tree, config: MCTSConfig, max_steps: int) -> None:
@@ -371,17 +387,20 @@ def _act(tr: _Tree, config: MCTSConfig, max_steps: int) -> None:
     a = int(np.lexsort((root.prior, root.N))[-1])
     if config.fly_prior > 0 and (config.fly_prior >= 1 or tr.coin.random() < config.fly_prior):
         a = tr.greedy
-    tr.trace["visits"].append(root.N.copy())
-    tr.trace["priors"].append(root.prior.copy())
-    tr.trace["values"].append(root.q())
-    obs, r, term, trunc, _ = tr.real.step(a)
-    tr.obs = obs
-    tr.trace["obs"].append(obs.copy())
-    tr.trace["act"].append(a)
-    tr.trace["rew"].append(float(r))
-    steps = len(tr.trace["act"])
-    tr.terminated = bool(term)
-    tr.truncated = (not term) and (bool(trunc) or steps >= max_steps)
+    for _ in range(config.repeat):
+        tr.trace["visits"].append(root.N.copy())
+        tr.trace["priors"].append(root.prior.copy())
+        tr.trace["values"].append(root.q())
+        obs, r, term, trunc, _ = tr.real.step(a)
+        tr.obs = obs
+        tr.trace["obs"].append(obs.copy())
+        tr.trace["act"].append(a)
+        tr.trace["rew"].append(float(r))
+        steps = len(tr.trace["act"])
+        tr.terminated = bool(term)
+        tr.truncated = (not term) and (bool(trunc) or steps >= max_steps)
+        if tr.terminated or tr.truncated:
+            break
     tr.root = root.children[a] if config.reuse else None     # None: a fresh root next step
 
 
@@ -531,7 +550,7 @@ def planner_result(prior: Agent, name: str, seeds: Sequence[int], config: MCTSCo
     """Plan one episode per seed and score them as an :class:`~lunarlab.evaluate.EvalResult`,
     through the artifact cache (the key: config, seeds, the networks' weights, this
     module's and the simulator's source). Also returns the planning record: the
-    episodes, root visits per step, decisions, simulations, simulated steps, wall time."""
+    episodes, root visits per step, real steps, decisions, simulations, simulated steps, wall time."""
     import lunarlab.mcts as this_module
     import lunarlab.simulator as simulator_module
     from .artifacts import cached, fingerprint
@@ -559,7 +578,8 @@ def planner_result(prior: Agent, name: str, seeds: Sequence[int], config: MCTSCo
                         rewards=e["rewards"].numpy(), terminated=e["terminated"], truncated=e["truncated"])
                 for e in art["episodes"]]
     record = {"visits": [v.numpy() for v in art["visits"]], "seconds": art["seconds"],
-              "decisions": sum(len(e) for e in episodes), "simulations": art["simulations"],
+              "steps": sum(len(e) for e in episodes),     # a decision holds its action for config.repeat steps
+              "decisions": sum(-(-len(e) // config.repeat) for e in episodes), "simulations": art["simulations"],
               "simulated_steps": art["simulated_steps"], "episodes": episodes}
     return from_episodes(episodes, name, perturbation), record
 
@@ -715,14 +735,16 @@ def train_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(),
 # prior's failures are rare, so its
 # settings were chosen on 700 development seeds (``benchmarks/mcts.py --strong 700``).
 PLANNER = MCTSConfig(simulations=16, rollout_steps=0, leaf_value="value", gamma=0.99)
-PLANNERS = {"weak prior": dataclasses.replace(PLANNER, prior_temperature=4.0),
+# The weak prior's planner holds each action for 4 steps: on development seeds it lifted the mean by +57.5
+# over holding for 1 (benchmarks/mcts.py --repeats 1 2 4 8 --repeat-noise 0 1; 8 steps was worse than 4).
+PLANNERS = {"weak prior": dataclasses.replace(PLANNER, prior_temperature=4.0, repeat=4),
             "DAgger": dataclasses.replace(PLANNER, prior_temperature=0.5, search_in_contact=False, gamma=1.0)}
 # Self-play's targets are the visit counts sharpened (N ** 5): fitted to the raw counts, the greedy
 # network got worse than its start on development seeds (benchmarks/mcts.py --self-play 0 1 2). The other
 # settings tried there, one at a time over 3 training seeds (--recipe FIELD=VALUE), did no better.
 SELF_PLAY = SelfPlayConfig(generations=6, trained_temperature=1.0,   # a net trained on search is trusted as it is
                            target_temperature=0.2,
-                           mcts=dataclasses.replace(PLANNERS["weak prior"], root_noise=0.25))
+                           mcts=dataclasses.replace(PLANNERS["weak prior"], root_noise=0.25, repeat=1))
 
 
 def planner_fingerprint(prior: nn.Module, value: nn.Module | None, config: MCTSConfig) -> str:

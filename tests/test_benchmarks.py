@@ -194,3 +194,12 @@ def test_mcts_benchmark_planner_value_needs_self_play_and_a_budget(monkeypatch, 
     monkeypatch.setattr(bench, "run", lambda args: pytest.fail("ran despite a bad --planner-value"))
     with pytest.raises(SystemExit, match="--planner-value takes"):
         bench.main()
+
+
+@pytest.mark.parametrize("argv", [["--repeats", "1", "0"], ["--repeats", "4", "--repeat-budget", "0"]])
+def test_mcts_benchmark_repeats_need_positive_holds_and_a_budget(monkeypatch, argv):
+    bench = load_benchmark("mcts")
+    monkeypatch.setattr("sys.argv", ["mcts.py", *argv])
+    monkeypatch.setattr(bench, "run", lambda args: pytest.fail("ran despite a bad --repeats"))
+    with pytest.raises(SystemExit, match="--repeats takes"):
+        bench.main()

@@ -64,7 +64,7 @@ def test_backup_adds_rewards_up_the_path_and_puct_prefers_the_prior_when_untried
 def test_config_rejects_bad_values():
     for bad in (dict(simulations=0), dict(prior_temperature=0), dict(rollout_policy="random"),
                 dict(leaf_value="critic"), dict(gamma=0.0), dict(root_noise=1.0), dict(fly_prior=1.5),
-                dict(fly_prior=-0.1)):
+                dict(fly_prior=-0.1), dict(repeat=0)):
         with pytest.raises(ValueError):
             MCTSConfig(**bad)
     with pytest.raises(ValueError, match="value network"):
@@ -223,6 +223,32 @@ def test_with_fly_prior_the_network_flies_and_search_only_labels():
     taken = lambda out: np.concatenate([e.actions for e in out.episodes])
     assert np.array_equal(taken(searched), most_visited(searched))     # by default search flies
     assert 0 < np.mean(taken(half) != most_visited(half)) < np.mean(taken(flown) != most_visited(flown))
+
+
+def test_a_held_action_is_one_edge_of_discounted_rewards_and_one_decision_per_hold():
+    env = make_env()
+    env.reset(seed=3)
+    sims = [Simulator(3, rng=0), Simulator(3, rng=0)]
+    for sim in sims:
+        sim.restore(snapshot(env))
+    root = Node(np.array([0.1, 0.6, 0.2, 0.1]))
+    path, rewards, obs, _ = select(root, sims[0], MinMax(), 1.0, repeat=3, gamma=0.5)
+    steps = [sims[1].step(1) for _ in range(3)]
+    assert path == [(root, 1)] and np.array_equal(obs, steps[-1][0])
+    assert rewards == [pytest.approx(steps[0][1] + 0.5 * steps[1][1] + 0.25 * steps[2][1])]
+
+    net = small_net(5)
+    out = plan_episodes(net, [5, 6], MCTSConfig(simulations=4, rollout_steps=3, repeat=3), max_steps=40)
+    decisions = 0
+    for e, v in zip(out.episodes, out.visits):
+        assert len(e) == 40 and len(v) == 40
+        for start in range(0, 40, 3):               # each decision's action and visits, held for 3 steps
+            assert len(set(e.actions[start:start + 3])) == 1 and (v[start:start + 3] == v[start]).all()
+            decisions += 1
+        assert v[0].sum() == 4 and v[3].sum() > 4   # the kept subtree is the one under the held action
+    assert out.simulations == 4 * decisions
+    held_once = plan_episodes(net, [5], MCTSConfig(simulations=4, rollout_steps=3, repeat=1), max_steps=40)
+    assert held_once.simulations == 4 * 40
 
 
 def test_parallel_planning_gives_the_same_episodes_as_one_process():

@@ -36,7 +36,7 @@ Prints, one JSON line each:
   ``mcts.PLANNERS["DAgger"]`` or, for each setting given, each of its values
   (``--temperatures``; ``--contact``: search while a leg touches, or let the
   prior fly then; ``--gammas``: the discount of the search and of the value it
-  learns): mean, failures, the paired difference to DAgger alone, how often
+  learns; ``--strong-repeats``: how many steps each action is held): mean, failures, the paired difference to DAgger alone, how often
   the search overrode the prior's own greedy action, how many steps were
   searched, and (given more than 100 seeds) how often the issue's test on 100
   held-out seeds, the paired CI's lower bound above -5, would pass on 100
@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import time
 
@@ -119,6 +120,8 @@ def main() -> None:
     parser.add_argument("--contact", choices=["search", "prior", "both"],
                         help="DAgger rows: search while a leg touches, let the prior fly then, or both rows")
     parser.add_argument("--gammas", type=float, nargs="+", help="DAgger rows: discounts")
+    parser.add_argument("--strong-repeats", type=int, nargs="+", metavar="K",
+                        help="DAgger rows: each action held for K steps")
     parser.add_argument("--self-play", type=int, nargs="+", metavar="SEED", default=[],
                         help="MCTS self-play rows, one per training seed")
     parser.add_argument("--recipe", nargs="+", metavar="FIELD=VALUE", default=[],
@@ -136,7 +139,7 @@ def main() -> None:
     if args.planner_value is not None and (args.planner_value < 1 or not args.self_play):
         raise SystemExit(f"--planner-value takes a number of simulations >= 1 and needs --self-play, "
                          f"got {args.planner_value}")
-    if any(k < 1 for k in args.repeats) or args.repeat_budget < 1:
+    if any(k < 1 for k in args.repeats + (args.strong_repeats or [])) or args.repeat_budget < 1:
         raise SystemExit(f"--repeats takes step counts >= 1 and --repeat-budget simulations >= 1, "
                          f"got {args.repeats} and {args.repeat_budget}")
     with eval_seeds_locked():
@@ -178,23 +181,24 @@ def strong_rows(args) -> None:
     contact = {"search": [True], "prior": [False], "both": [True, False], None: [course.search_in_contact]}
     for gamma in args.gammas or [course.gamma]:
         value, _ = prior_value(dagger, gamma)
-        for t in args.temperatures or [course.prior_temperature]:
-            for search_in_contact in contact[args.contact]:
-                config = dataclasses.replace(course, prior_temperature=t, search_in_contact=search_in_contact,
-                                             gamma=gamma)
-                r, rec = planner_result(dagger, "MCTS, DAgger prior", seeds, config, value=value)
-                overrode = sum(len(overrides(dagger, e)) for e in rec["episodes"]) / rec["steps"]
-                searched = rec["simulations"] / config.simulations / rec["decisions"]
-                diff = r.returns - alone.returns
-                passes = ({"bar passes on 100 of these seeds": f"{100 * bar_pass_rate(diff):.1f}% of 1000 draws"}
-                          if len(diff) > 100 else {})
-                print(json.dumps({"DAgger prior, T": t, "gamma": gamma,
-                                  "while a leg touches": "search" if search_in_contact else "prior",
-                                  **r.row(), "vs DAgger alone": str(compare(r, alone)),
-                                  "overrode the prior": f"{100 * overrode:.1f}% of steps",
-                                  "searched": f"{100 * searched:.0f}% of steps",
-                                  **passes,
-                                  "decisions/s": round(rec["decisions"] / rec["seconds"], 1)}), flush=True)
+        for t, search_in_contact, repeat in itertools.product(args.temperatures or [course.prior_temperature],
+                                                              contact[args.contact],
+                                                              args.strong_repeats or [course.repeat]):
+            config = dataclasses.replace(course, prior_temperature=t, search_in_contact=search_in_contact,
+                                         gamma=gamma, repeat=repeat)
+            r, rec = planner_result(dagger, "MCTS, DAgger prior", seeds, config, value=value)
+            overrode = sum(len(overrides(dagger, e)) for e in rec["episodes"]) / rec["steps"]
+            searched = rec["simulations"] / config.simulations / rec["decisions"]
+            diff = r.returns - alone.returns
+            passes = ({"bar passes on 100 of these seeds": f"{100 * bar_pass_rate(diff):.1f}% of 1000 draws"}
+                      if len(diff) > 100 else {})
+            print(json.dumps({"DAgger prior, T": t, "gamma": gamma, "held for": repeat,
+                              "while a leg touches": "search" if search_in_contact else "prior",
+                              **r.row(), "vs DAgger alone": str(compare(r, alone)),
+                              "overrode the prior": f"{100 * overrode:.1f}% of steps",
+                              "searched": f"{100 * searched:.0f}% of decisions",
+                              **passes,
+                              "decisions/s": round(rec["decisions"] / rec["seconds"], 1)}), flush=True)
 
 
 def weak_rows(args) -> None:

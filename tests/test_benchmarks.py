@@ -196,7 +196,8 @@ def test_mcts_benchmark_planner_value_needs_self_play_and_a_budget(monkeypatch, 
         bench.main()
 
 
-@pytest.mark.parametrize("argv", [["--repeats", "1", "0"], ["--repeats", "4", "--repeat-budget", "0"]])
+@pytest.mark.parametrize("argv", [["--repeats", "1", "0"], ["--repeats", "4", "--repeat-budget", "0"],
+                                  ["--strong", "10", "--strong-repeats", "0"]])
 def test_mcts_benchmark_repeats_need_positive_holds_and_a_budget(monkeypatch, argv):
     bench = load_benchmark("mcts")
     monkeypatch.setattr("sys.argv", ["mcts.py", *argv])

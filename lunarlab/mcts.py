@@ -240,6 +240,7 @@ class PlannedEpisodes:
     values: list[np.ndarray]      # per episode, (steps, 4) root mean values (NaN: unvisited)
     simulations: int              # simulations run in all (for decisions per second)
     simulated_steps: int = 0      # steps taken inside the planner's copies (tree paths and rollouts)
+    decisions: int = 0            # actions chosen (each held for config.repeat steps when searched)
 
 
 class _Tree:
@@ -277,7 +278,7 @@ def plan_episodes(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSC
     net = fast_scores(prior)
     value_fn = fast_scores(value) if value is not None else None
     trees = [_Tree(s, perturbation, config) for s in seeds]
-    total = 0
+    total = decisions = 0
     bar = progress_bar(total=max_steps, desc="planning", disable=not progress, leave=False)
     for t in range(max_steps):
         live = [tr for tr in trees if not (tr.terminated or tr.truncated)]
@@ -287,6 +288,7 @@ def plan_episodes(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSC
         for _ in range(config.simulations if searched else 0):
             _simulate(searched, net, value_fn, config)
         total += config.simulations * len(searched)
+        decisions += len(live)
         for tr in live:
             _act(tr, config, max_steps)
         bar.update(1)
@@ -302,7 +304,8 @@ def plan_episodes(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSC
         visits.append(np.array(tr.trace["visits"]))
         priors.append(np.array(tr.trace["priors"]))
         values.append(np.array(tr.trace["values"]))
-    return PlannedEpisodes(episodes, visits, priors, values, total, sum(tr.sim.simulated for tr in trees))
+    return PlannedEpisodes(episodes, visits, priors, values, total, sum(tr.sim.simulated for tr in trees),
+                           decisions)
 
 
 def _touching(tr: _Tree) -> bool:
@@ -382,12 +385,14 @@ def _act(tr: _Tree, config: MCTSConfig, max_steps: int) -> None:
     """Take the most visited root action in the real env (ties: the higher prior), or, with
     chance ``config.fly_prior``, the prior's greedy action: the network flies and search
     only labels the states it visits, as DAgger's expert does (the visits are recorded
-    either way)."""
+    either way). A searched action is held for ``config.repeat`` steps; a step left to the
+    prior (a leg down, with ``search_in_contact=False``) is one step, as the prior decides
+    every step."""
     root = tr.root
     a = int(np.lexsort((root.prior, root.N))[-1])
     if config.fly_prior > 0 and (config.fly_prior >= 1 or tr.coin.random() < config.fly_prior):
         a = tr.greedy
-    for _ in range(config.repeat):
+    for _ in range(config.repeat if root.N.sum() > 0 else 1):
         tr.trace["visits"].append(root.N.copy())
         tr.trace["priors"].append(root.prior.copy())
         tr.trace["values"].append(root.q())
@@ -421,7 +426,8 @@ def plan_parallel(prior: Agent, seeds: Sequence[int], config: MCTSConfig = MCTSC
     where = {s: (k, i) for k, c in enumerate(chunks) for i, s in enumerate(c)}
     pick = lambda field: [getattr(parts[where[s][0]], field)[where[s][1]] for s in seeds]
     return PlannedEpisodes(pick("episodes"), pick("visits"), pick("priors"), pick("values"),
-                           sum(p.simulations for p in parts), sum(p.simulated_steps for p in parts))
+                           sum(p.simulations for p in parts), sum(p.simulated_steps for p in parts),
+                           sum(p.decisions for p in parts))
 
 
 def plan_step(prior: Agent, env, seed: int, obs: np.ndarray, config: MCTSConfig = MCTSConfig(),
@@ -571,15 +577,15 @@ def planner_result(prior: Agent, name: str, seeds: Sequence[int], config: MCTSCo
                                   actions=torch.from_numpy(e.actions), rewards=torch.from_numpy(e.rewards),
                                   terminated=e.terminated, truncated=e.truncated) for e in out.episodes],
                 "visits": [torch.from_numpy(v) for v in out.visits], "seconds": seconds,
-                "simulations": out.simulations, "simulated_steps": out.simulated_steps}
+                "simulations": out.simulations, "simulated_steps": out.simulated_steps,
+                "decisions": out.decisions}
 
     art = cached("mcts-eval", key, build, code=[this_module, simulator_module])
     episodes = [Episode(seed=e["seed"], observations=e["observations"].numpy(), actions=e["actions"].numpy(),
                         rewards=e["rewards"].numpy(), terminated=e["terminated"], truncated=e["truncated"])
                 for e in art["episodes"]]
     record = {"visits": [v.numpy() for v in art["visits"]], "seconds": art["seconds"],
-              "steps": sum(len(e) for e in episodes),     # a decision holds its action for config.repeat steps
-              "decisions": sum(-(-len(e) // config.repeat) for e in episodes), "simulations": art["simulations"],
+              "steps": sum(len(e) for e in episodes), "decisions": art["decisions"], "simulations": art["simulations"],
               "simulated_steps": art["simulated_steps"], "episodes": episodes}
     return from_episodes(episodes, name, perturbation), record
 

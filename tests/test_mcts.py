@@ -246,9 +246,21 @@ def test_a_held_action_is_one_edge_of_discounted_rewards_and_one_decision_per_ho
             assert len(set(e.actions[start:start + 3])) == 1 and (v[start:start + 3] == v[start]).all()
             decisions += 1
         assert v[0].sum() == 4 and v[3].sum() > 4   # the kept subtree is the one under the held action
-    assert out.simulations == 4 * decisions
+    assert out.simulations == 4 * decisions == 4 * out.decisions
     held_once = plan_episodes(net, [5], MCTSConfig(simulations=4, rollout_steps=3, repeat=1), max_steps=40)
-    assert held_once.simulations == 4 * 40
+    assert held_once.simulations == 4 * 40 == 4 * held_once.decisions
+
+
+def test_a_step_left_to_the_prior_is_not_held():
+    net = small_net(2)
+    with torch.no_grad():
+        net.body[-1].bias[:] = torch.tensor([20.0, 0.0, 0.0, 0.0])    # a prior that lets the lander fall
+    config = MCTSConfig(simulations=4, rollout_steps=3, search_in_contact=False, repeat=3, fly_prior=1.0)
+    out = plan_episodes(net, [5, 6], config, max_steps=400)
+    visits = np.concatenate(out.visits)
+    left_to_prior = int((visits.sum(axis=1) == 0).sum())       # a leg down: one decision per step
+    assert left_to_prior > 0
+    assert out.simulations == 4 * (out.decisions - left_to_prior)
 
 
 def test_parallel_planning_gives_the_same_episodes_as_one_process():
@@ -263,6 +275,7 @@ def test_parallel_planning_gives_the_same_episodes_as_one_process():
         assert np.array_equal(a.actions, b.actions) and np.array_equal(a.rewards, b.rewards)
         assert np.array_equal(va, vb)
     assert one.simulations == two.simulations and one.simulated_steps == two.simulated_steps > 0
+    assert one.decisions == two.decisions == sum(len(e) for e in one.episodes)
 
 
 def test_the_value_leaf_is_used_and_the_course_agents_are_named():

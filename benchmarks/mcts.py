@@ -8,6 +8,7 @@ simulation budget, subtree reuse against rebuilding, all on development seeds.
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --temperatures 0.5 1 --contact search --gammas 0.99
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --contact both --gammas 0.99
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --gammas 0.99 1
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --strong-repeats 1 4
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2     # MCTS self-play, 3 training seeds
     # the same with one setting of mcts.SELF_PLAY changed (how its recipe was chosen, chapter 7):
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe target_temperature=1

@@ -37,9 +37,9 @@ Prints, one JSON line each:
   ``mcts.PLANNERS["DAgger"]`` or, for each setting given, each of its values
   (``--temperatures``; ``--contact``: search while a leg touches, or let the
   prior fly then; ``--gammas``: the discount of the search and of the value it
-  learns; ``--strong-repeats``: how many steps each action is held): mean, failures, the paired difference to DAgger alone, how often
-  the search overrode the prior's own greedy action, how many steps were
-  searched, and (given more than 100 seeds) how often the issue's test on 100
+  learns; ``--strong-repeats``: how many steps each action is held): mean,
+  failures, the paired difference to DAgger alone, how often the search
+  overrode the prior's own greedy action, how many decisions were searched, and (given more than 100 seeds) how often the issue's test on 100
   held-out seeds, the paired CI's lower bound above -5, would pass on 100
   seeds drawn from these. Failures of a strong prior are rare, so this is the
   row that needs hundreds of seeds; ``mcts.PLANNERS["DAgger"]`` was chosen from it, one
@@ -141,8 +141,8 @@ def main() -> None:
         raise SystemExit(f"--planner-value takes a number of simulations >= 1 and needs --self-play, "
                          f"got {args.planner_value}")
     if any(k < 1 for k in args.repeats + (args.strong_repeats or [])) or args.repeat_budget < 1:
-        raise SystemExit(f"--repeats takes step counts >= 1 and --repeat-budget simulations >= 1, "
-                         f"got {args.repeats} and {args.repeat_budget}")
+        raise SystemExit(f"--repeats and --strong-repeats take step counts >= 1 and --repeat-budget simulations "
+                         f">= 1, got {args.repeats}, {args.strong_repeats} and {args.repeat_budget}")
     with eval_seeds_locked():
         run(args)
 

@@ -27,7 +27,8 @@ With ``repeat = k`` every action is held for k steps, in the tree (an edge is
 k physics steps, its reward their discounted sum) and in the real world (the
 search runs once per k steps; each held step records the visits of the
 decision that chose it). The same simulations then look k times further
-ahead in time, at 1/k of the search per step.
+ahead in time for about the same work per step of flight: a search every k
+steps, each of its simulations k times as long.
 
 Many episodes are planned in lockstep, one tree per episode: each round
 selects and expands in every tree, then every rollout step is one batched

@@ -187,20 +187,15 @@ def test_mcts_benchmark_recipe_changes_one_setting_and_refuses_bad_ones():
             bench.recipe([bad])
 
 
-@pytest.mark.parametrize("argv", [["--planner-value", "32"], ["--self-play", "0", "--planner-value", "0"]])
-def test_mcts_benchmark_planner_value_needs_self_play_and_a_budget(monkeypatch, argv):
+@pytest.mark.parametrize("argv, message", [
+    (["--planner-value", "32"], "--planner-value takes"),
+    (["--self-play", "0", "--planner-value", "0"], "--planner-value takes"),
+    (["--repeats", "1", "0"], "--repeats and --strong-repeats take"),
+    (["--repeats", "4", "--repeat-budget", "0"], "--repeats and --strong-repeats take"),
+    (["--strong", "10", "--strong-repeats", "0"], "--repeats and --strong-repeats take")])
+def test_mcts_benchmark_stops_on_bad_planner_value_or_repeats_before_any_run(monkeypatch, argv, message):
     bench = load_benchmark("mcts")
     monkeypatch.setattr("sys.argv", ["mcts.py", *argv])
-    monkeypatch.setattr(bench, "run", lambda args: pytest.fail("ran despite a bad --planner-value"))
-    with pytest.raises(SystemExit, match="--planner-value takes"):
-        bench.main()
-
-
-@pytest.mark.parametrize("argv", [["--repeats", "1", "0"], ["--repeats", "4", "--repeat-budget", "0"],
-                                  ["--strong", "10", "--strong-repeats", "0"]])
-def test_mcts_benchmark_repeats_need_positive_holds_and_a_budget(monkeypatch, argv):
-    bench = load_benchmark("mcts")
-    monkeypatch.setattr("sys.argv", ["mcts.py", *argv])
-    monkeypatch.setattr(bench, "run", lambda args: pytest.fail("ran despite a bad --repeats"))
-    with pytest.raises(SystemExit, match="--repeats takes"):
+    monkeypatch.setattr(bench, "run", lambda args: pytest.fail(f"ran despite {argv}"))
+    with pytest.raises(SystemExit, match=message):
         bench.main()

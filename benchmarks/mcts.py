@@ -9,6 +9,7 @@ simulation budget, subtree reuse against rebuilding, all on development seeds.
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --contact both --gammas 0.99
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --gammas 0.99 1
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --strong-repeats 1 4
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --margins 0 2 5
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2     # MCTS self-play, 3 training seeds
     # the same with one setting of mcts.SELF_PLAY changed (how its recipe was chosen, chapter 7):
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe target_temperature=1
@@ -37,7 +38,8 @@ Prints, one JSON line each:
   ``mcts.PLANNERS["DAgger"]`` or, for each setting given, each of its values
   (``--temperatures``; ``--contact``: search while a leg touches, or let the
   prior fly then; ``--gammas``: the discount of the search and of the value it
-  learns; ``--strong-repeats``: how many steps each action is held): mean,
+  learns; ``--strong-repeats``: how many steps each action is held; ``--margins``: how
+  much higher search must value its own choice to override the prior's): mean,
   failures, the paired difference to DAgger alone, how often the search
   overrode the prior's own greedy action, how many decisions were searched, and (given more than 100 seeds) how often the issue's test on 100
   held-out seeds, the paired CI's lower bound above -5, would pass on 100
@@ -123,6 +125,8 @@ def main() -> None:
     parser.add_argument("--gammas", type=float, nargs="+", help="DAgger rows: discounts")
     parser.add_argument("--strong-repeats", type=int, nargs="+", metavar="K",
                         help="DAgger rows: each action held for K steps")
+    parser.add_argument("--margins", type=float, nargs="+", metavar="M",
+                        help="DAgger rows: search overrides the prior only with a Q this much higher (0: always)")
     parser.add_argument("--self-play", type=int, nargs="+", metavar="SEED", default=[],
                         help="MCTS self-play rows, one per training seed")
     parser.add_argument("--recipe", nargs="+", metavar="FIELD=VALUE", default=[],
@@ -140,6 +144,8 @@ def main() -> None:
     if args.planner_value is not None and (args.planner_value < 1 or not args.self_play):
         raise SystemExit(f"--planner-value takes a number of simulations >= 1 and needs --self-play, "
                          f"got {args.planner_value}")
+    if any(m < 0 for m in args.margins or []):
+        raise SystemExit(f"--margins take return points >= 0, got {args.margins}")
     if any(k < 1 for k in args.repeats + (args.strong_repeats or [])) or args.repeat_budget < 1:
         raise SystemExit(f"--repeats and --strong-repeats take step counts >= 1 and --repeat-budget simulations "
                          f">= 1, got {args.repeats}, {args.strong_repeats} and {args.repeat_budget}")
@@ -182,18 +188,18 @@ def strong_rows(args) -> None:
     contact = {"search": [True], "prior": [False], "both": [True, False], None: [course.search_in_contact]}
     for gamma in args.gammas or [course.gamma]:
         value, _ = prior_value(dagger, gamma)
-        for t, search_in_contact, repeat in itertools.product(args.temperatures or [course.prior_temperature],
-                                                              contact[args.contact],
-                                                              args.strong_repeats or [course.repeat]):
+        for t, search_in_contact, repeat, margin in itertools.product(
+                args.temperatures or [course.prior_temperature], contact[args.contact],
+                args.strong_repeats or [course.repeat], args.margins or [course.override_margin]):
             config = dataclasses.replace(course, prior_temperature=t, search_in_contact=search_in_contact,
-                                         gamma=gamma, repeat=repeat)
+                                         gamma=gamma, repeat=repeat, override_margin=margin)
             r, rec = planner_result(dagger, "MCTS, DAgger prior", seeds, config, value=value)
             overrode = sum(len(overrides(dagger, e)) for e in rec["episodes"]) / rec["steps"]
             searched = rec["simulations"] / config.simulations / rec["decisions"]
             diff = r.returns - alone.returns
             passes = ({"bar passes on 100 of these seeds": f"{100 * bar_pass_rate(diff):.1f}% of 1000 draws"}
                       if len(diff) > 100 else {})
-            print(json.dumps({"DAgger prior, T": t, "gamma": gamma, "held for": repeat,
+            print(json.dumps({"DAgger prior, T": t, "gamma": gamma, "held for": repeat, "override margin": margin,
                               "while a leg touches": "search" if search_in_contact else "prior",
                               **r.row(), "vs DAgger alone": str(compare(r, alone)),
                               "overrode the prior": f"{100 * overrode:.1f}% of steps",

@@ -41,6 +41,10 @@ the tree (MuZero's rule), so ``c_puct`` does not depend on the reward scale.
 With ``search_in_contact=False`` a step where a leg touches the ground is not
 searched: the prior's greedy action is taken, since the planner's copy of the
 world is least exact after contact.
+
+With ``override_margin = m > 0`` the real step keeps the prior's greedy action
+unless search values its own choice more than m above it: search overrides a
+strong prior only on clear evidence.
 """
 
 from __future__ import annotations
@@ -81,6 +85,7 @@ class MCTSConfig:
     search_in_contact: bool = True  # False: while a leg touches, the prior's greedy action, no search
     fly_prior: float = 0.0         # chance that the real step takes the prior's greedy action (search labels it)
     repeat: int = 1                # each action is held for this many steps, in the tree and in the real world
+    override_margin: float = 0.0   # > 0: search overrides the prior's greedy action only if its Q is this much higher
 
     def __post_init__(self):
         if int(self.simulations) < 1:
@@ -89,6 +94,8 @@ class MCTSConfig:
             raise ValueError(f"repeat must be at least 1, got {self.repeat}")
         if int(self.rollout_steps) < 0:
             raise ValueError(f"rollout_steps must be >= 0, got {self.rollout_steps}")
+        if not self.override_margin >= 0:
+            raise ValueError(f"override_margin must be >= 0, got {self.override_margin}")
         for name in ("c_puct", "prior_temperature", "dirichlet_alpha"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
@@ -383,7 +390,9 @@ def _simulate(live: list[_Tree], net, value_fn, config: MCTSConfig) -> None:
 
 
 def _act(tr: _Tree, config: MCTSConfig, max_steps: int) -> None:
-    """Take the most visited root action in the real env (ties: the higher prior), or, with
+    """Take the most visited root action in the real env (ties: the higher prior), unless it is
+    not the prior's greedy action and its mean value beats the greedy action's (if visited) by no more
+    than ``config.override_margin``; or, with
     chance ``config.fly_prior``, the prior's greedy action: the network flies and search
     only labels the states it visits, as DAgger's expert does (the visits are recorded
     either way). A searched action is held for ``config.repeat`` steps; a step left to the
@@ -391,6 +400,10 @@ def _act(tr: _Tree, config: MCTSConfig, max_steps: int) -> None:
     every step."""
     root = tr.root
     a = int(np.lexsort((root.prior, root.N))[-1])
+    if config.override_margin > 0 and a != tr.greedy and root.N[tr.greedy] > 0:
+        q = root.W / np.maximum(root.N, 1)
+        if not q[a] - q[tr.greedy] > config.override_margin:     # no clear evidence against the prior
+            a = tr.greedy
     if config.fly_prior > 0 and (config.fly_prior >= 1 or tr.coin.random() < config.fly_prior):
         a = tr.greedy
     for _ in range(config.repeat if root.N.sum() > 0 else 1):
@@ -738,14 +751,17 @@ def train_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(),
 # temperature of its softened priors: a weak one is softened; a strong one is sharpened,
 # so that search overrides it only on clear evidence; it flies on its own while a leg
 # touches, where the planner's model is least exact; and its search maximises the
-# undiscounted return it is scored on (a discount pays for arriving sooner). A strong
-# prior's failures are rare, so its
-# settings were chosen on 700 development seeds (``benchmarks/mcts.py --strong 700``).
+# undiscounted return it is scored on (a discount pays for arriving sooner); and its search
+# overrides it only when it values its own choice 2 points higher than the prior's (without
+# that margin search overrode the prior in 22% of the steps and lost 33 of 700 flights where
+# DAgger alone lost 2; with it, 1.7% and 5: --margins 0 2 5). A strong prior's failures are
+# rare, so its settings were chosen on 700 development seeds (``benchmarks/mcts.py --strong 700``).
 PLANNER = MCTSConfig(simulations=16, rollout_steps=0, leaf_value="value", gamma=0.99)
 # The weak prior's planner holds each action for 4 steps: on development seeds it lifted the mean by +57.5
 # over holding for 1 (benchmarks/mcts.py --repeats 1 2 4 8 --repeat-noise 0 1; 8 steps was worse than 4).
 PLANNERS = {"weak prior": dataclasses.replace(PLANNER, prior_temperature=4.0, repeat=4),
-            "DAgger": dataclasses.replace(PLANNER, prior_temperature=0.5, search_in_contact=False, gamma=1.0)}
+            "DAgger": dataclasses.replace(PLANNER, prior_temperature=0.5, search_in_contact=False, gamma=1.0,
+                                          override_margin=2.0)}
 # Self-play's targets are the visit counts sharpened (N ** 5): fitted to the raw counts, the greedy
 # network got worse than its start on development seeds (benchmarks/mcts.py --self-play 0 1 2). The other
 # settings tried there, one at a time over 3 training seeds (--recipe FIELD=VALUE), did no better.

@@ -64,7 +64,7 @@ def test_backup_adds_rewards_up_the_path_and_puct_prefers_the_prior_when_untried
 def test_config_rejects_bad_values():
     for bad in (dict(simulations=0), dict(prior_temperature=0), dict(rollout_policy="random"),
                 dict(leaf_value="critic"), dict(gamma=0.0), dict(root_noise=1.0), dict(fly_prior=1.5),
-                dict(fly_prior=-0.1), dict(repeat=0)):
+                dict(fly_prior=-0.1), dict(repeat=0), dict(override_margin=-1.0)):
         with pytest.raises(ValueError):
             MCTSConfig(**bad)
     with pytest.raises(ValueError, match="value network"):
@@ -223,6 +223,25 @@ def test_with_fly_prior_the_network_flies_and_search_only_labels():
     taken = lambda out: np.concatenate([e.actions for e in out.episodes])
     assert np.array_equal(taken(searched), most_visited(searched))     # by default search flies
     assert 0 < np.mean(taken(half) != most_visited(half)) < np.mean(taken(flown) != most_visited(flown))
+
+
+@pytest.mark.parametrize("margin", [1.0, 1e9])
+def test_with_an_override_margin_search_overrides_the_prior_only_on_clear_evidence(margin):
+    net = small_net(3)
+    config = MCTSConfig(simulations=8, rollout_steps=3, override_margin=margin)
+    out = plan_episodes(net, [7, 8], config, max_steps=120)
+    free = plan_episodes(net, [7, 8], dataclasses.replace(config, override_margin=0.0), max_steps=120)
+    greedy = np.concatenate([scores_of(net, e.observations[:-1]).argmax(axis=1) for e in out.episodes])
+    visits, values = np.concatenate(out.visits), np.concatenate(out.values)
+    best = np.array([np.lexsort((p, v))[-1] for v, p in zip(visits, np.concatenate(out.priors))])
+    rows = np.arange(len(best))
+    clear = (best == greedy) | (visits[rows, greedy] == 0) | (values[rows, best] - values[rows, greedy] > margin)
+    taken = np.concatenate([e.actions for e in out.episodes])
+    assert np.array_equal(taken, np.where(clear, best, greedy))
+    assert (~clear).any()                                          # the margin changed some steps
+    free_taken = np.concatenate([e.actions for e in free.episodes])
+    free_greedy = np.concatenate([scores_of(net, e.observations[:-1]).argmax(axis=1) for e in free.episodes])
+    assert np.mean(taken != greedy) < np.mean(free_taken != free_greedy)   # fewer overrides than without
 
 
 def test_a_held_action_is_one_edge_of_discounted_rewards_and_one_decision_per_hold():

@@ -401,7 +401,7 @@ def _act(tr: _Tree, config: MCTSConfig, max_steps: int) -> None:
     root = tr.root
     a = int(np.lexsort((root.prior, root.N))[-1])
     if config.override_margin > 0 and a != tr.greedy and root.N[tr.greedy] > 0:
-        q = root.W / np.maximum(root.N, 1)
+        q = root.q()
         if not q[a] - q[tr.greedy] > config.override_margin:     # no clear evidence against the prior
             a = tr.greedy
     if config.fly_prior > 0 and (config.fly_prior >= 1 or tr.coin.random() < config.fly_prior):

@@ -16,6 +16,8 @@ simulation budget, subtree reuse against rebuilding, all on development seeds.
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe trained_temperature=none
     # the weak prior's planner holding each action for K steps (how mcts.PLANNERS["weak prior"].repeat was chosen):
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --repeats 1 2 4 8 --repeat-noise 0 1
+    # ... and with one of its settings changed, against the course's (tried, not kept: chapter 7):
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --weak-variants gamma=1 search_in_contact=false --repeat-noise 0 1
     # each run's learned value at the leaves of the weak prior's planner, against the prior's own value:
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --planner-value 32
 
@@ -32,7 +34,8 @@ Prints, one JSON line each:
 * with ``--repeats K ...``: the weak prior's planner (``--repeat-budget`` simulations per
   decision) holding each action for K steps, on development seeds 100-199, paired against
   holding for 1 step, once per planner noise seed (``--repeat-noise``), with steps and
-  decisions per second;
+  decisions per second; ``--weak-variants FIELD=VALUE ...`` does the same for one
+  setting of ``mcts.PLANNERS["weak prior"]`` at a time, paired against the course's planner;
 * with ``--strong N``: chapter 5's DAgger student as the prior, on N
   development seeds that no other row uses (from the 201st on), with
   ``mcts.PLANNERS["DAgger"]`` or, for each setting given, each of its values
@@ -133,9 +136,14 @@ def main() -> None:
                         help="self-play rows: settings of mcts.SELF_PLAY to change (mcts.FIELD for its planner's)")
     parser.add_argument("--repeats", type=int, nargs="+", metavar="K", default=[],
                         help="weak prior's planner holding each action for K steps, on development seeds 100-199")
-    parser.add_argument("--repeat-budget", type=int, default=32, help="--repeats rows: simulations per decision")
+    parser.add_argument("--weak-variants", nargs="+", metavar="FIELD=VALUE", default=[],
+                        help="weak prior's planner with one setting of mcts.PLANNERS['weak prior'] changed, "
+                             "each against the course's, on development seeds 100-199")
+    parser.add_argument("--repeat-budget", type=int, default=32,
+                        help="--repeats and --weak-variants rows: simulations per decision")
     parser.add_argument("--repeat-noise", type=int, nargs="+", default=[0], metavar="SEED",
-                        help="--repeats rows: the planner's own noise seeds (MCTSConfig.seed), one set of rows each")
+                        help="--repeats and --weak-variants rows: the planner's own noise seeds (MCTSConfig.seed), "
+                             "one set of rows each")
     parser.add_argument("--planner-value", type=int, metavar="SIMS",
                         help="self-play rows: also fly the weak prior's planner with SIMS simulations, its leaves "
                              "scored by each run's learned value, against the prior's own value")
@@ -146,6 +154,7 @@ def main() -> None:
                          f"got {args.planner_value}")
     if any(m < 0 for m in args.margins or []):
         raise SystemExit(f"--margins take return points >= 0, got {args.margins}")
+    args.variants = weak_variants(args.weak_variants)
     if any(k < 1 for k in args.repeats + (args.strong_repeats or [])) or args.repeat_budget < 1:
         raise SystemExit(f"--repeats and --strong-repeats take step counts >= 1 and --repeat-budget simulations "
                          f">= 1, got {args.repeats}, {args.strong_repeats} and {args.repeat_budget}")
@@ -157,8 +166,11 @@ def run(args) -> None:
     print(json.dumps(simulator_speed()), flush=True)
     if args.budgets:
         weak_rows(args)
-    if args.repeats:
-        repeat_rows(args.repeats, args.repeat_budget, args.repeat_noise)
+    if args.repeats:        # each action held for K steps, against holding for 1
+        weak_variant_rows({f"held for {k}": {"repeat": k} for k in args.repeats if k != 1},
+                          ("held for 1", {"repeat": 1}), args.repeat_budget, args.repeat_noise)
+    if args.weak_variants:  # one setting changed, against the course's planner
+        weak_variant_rows(args.variants, ("the course's", {}), args.repeat_budget, args.repeat_noise)
     if args.strong:
         strong_rows(args)
     if args.self_play:
@@ -237,26 +249,49 @@ def weak_rows(args) -> None:
                                       round(rec_b["decisions"] / rec_b["seconds"], 1)]}), flush=True)
 
 
-def repeat_rows(repeats: list[int], sims: int, noise_seeds: list[int]) -> None:
-    """The weak prior's planner (``sims`` simulations per decision) holding each action for
-    K steps, per K, paired against the same planner with K = 1 on development seeds 100-199,
-    once per planner noise seed."""
+def weak_variant_rows(variants: dict[str, dict], baseline: tuple[str, dict], sims: int,
+                      noise_seeds: list[int]) -> None:
+    """The weak prior's planner (``sims`` simulations per decision) with each of ``variants``
+    (label: the settings it changes), paired against ``baseline`` (label, settings) on
+    development seeds 100-199, once per planner noise seed. The leaves are scored by the
+    prior's own value, learned at the planner's discount."""
     expert, _ = load_expert(progress=False)
     prior, _ = weak_prior(expert)
     seeds = dev_seeds(100, start=100)
     base = evaluate(prior, "weak prior", seeds=seeds)
-    value, _ = prior_value(prior, PLANNERS["weak prior"].gamma)
     for noise in noise_seeds:
         planner = dataclasses.replace(PLANNERS["weak prior"], simulations=sims, seed=noise)
-        runs = {k: planner_result(prior, f"MCTS {sims}, held {k}", seeds, dataclasses.replace(planner, repeat=k),
-                                  value=value) for k in sorted(set(repeats) | {1})}
-        for k, (r, rec) in runs.items():
-            print(json.dumps({"held for": k, "planner noise seed": noise, "simulations per decision": sims,
-                              **r.row(), "vs weak prior": str(compare(r, base)),
-                              "vs held for 1": str(compare(r, runs[1][0])) if k != 1 else "",
+        runs = {}
+        for label, change in {baseline[0]: baseline[1], **variants}.items():
+            config = dataclasses.replace(planner, **change)
+            runs[label] = planner_result(prior, f"MCTS {sims}, {label}", seeds, config,
+                                         value=prior_value(prior, config.gamma)[0])
+        for label, (r, rec) in runs.items():
+            print(json.dumps({"weak prior's planner": label, "planner noise seed": noise,
+                              "simulations per decision": sims, **r.row(), "vs weak prior": str(compare(r, base)),
+                              f"vs {baseline[0]}": str(compare(r, runs[baseline[0]][0])) if label != baseline[0]
+                              else "",
                               "steps/s": round(rec["steps"] / rec["seconds"], 1),
                               "decisions/s": round(rec["decisions"] / rec["seconds"], 1),
                               "seeds": "DEV_SEEDS[100:200]"}), flush=True)
+
+
+def changed(target, field: str, text: str, option: str, item: str):
+    """``target`` (a config dataclass) with ``field`` set from ``text``, read as the type of its
+    current value (``none``: None); a bad value stops with a message naming ``option``."""
+    old = getattr(target, field)
+    try:
+        if text.lower() == "none":
+            value = None
+        elif isinstance(old, bool):
+            value = {"true": True, "false": False}[text.lower()]
+        elif isinstance(old, (int, float, str)) or old is None:
+            value = (float if old is None else type(old))(text)
+        else:
+            raise SystemExit(f"{option} cannot set {field} (a {type(old).__name__})")
+        return dataclasses.replace(target, **{field: value})
+    except (KeyError, ValueError, TypeError) as err:
+        raise SystemExit(f"{option} {item!r}: {err}") from None
 
 
 def recipe(settings: list[str]) -> SelfPlayConfig:
@@ -271,21 +306,23 @@ def recipe(settings: list[str]) -> SelfPlayConfig:
         if not sep or field not in known or field in ("mcts", "seed"):
             raise SystemExit(f"--recipe takes FIELD=VALUE, FIELD one of {sorted(known - {'mcts', 'seed'})} "
                              f"(or mcts.FIELD of MCTSConfig; the seeds come from --self-play), got {item!r}")
-        old = getattr(target, field)
-        try:
-            if text.lower() == "none":
-                value = None
-            elif isinstance(old, bool):
-                value = {"true": True, "false": False}[text.lower()]
-            elif isinstance(old, (int, float, str)) or old is None:
-                value = (float if old is None else type(old))(text)
-            else:
-                raise SystemExit(f"--recipe cannot set {name} (a {type(old).__name__})")
-            changed = dataclasses.replace(target, **{field: value})
-        except (KeyError, ValueError, TypeError) as err:
-            raise SystemExit(f"--recipe {item!r}: {err}") from None
-        config = dataclasses.replace(config, mcts=changed) if inner else changed
+        new = changed(target, field, text, "--recipe", item)
+        config = dataclasses.replace(config, mcts=new) if inner else new
     return config
+
+
+def weak_variants(settings: list[str]) -> dict[str, dict]:
+    """``--weak-variants FIELD=VALUE ...``: per item, the one setting of ``mcts.PLANNERS["weak prior"]`` it
+    changes (the simulations and the noise seed come from ``--repeat-budget`` and ``--repeat-noise``)."""
+    course = PLANNERS["weak prior"]
+    known = {f.name for f in dataclasses.fields(course)} - {"simulations", "seed"}
+    out = {}
+    for item in settings:
+        field, sep, text = item.partition("=")
+        if not sep or field not in known:
+            raise SystemExit(f"--weak-variants take FIELD=VALUE, FIELD one of {sorted(known)}, got {item!r}")
+        out[item] = {field: getattr(changed(course, field, text, "--weak-variants", item), field)}
+    return out
 
 
 def with_training_seed(config: SelfPlayConfig, k: int) -> SelfPlayConfig:

@@ -193,8 +193,12 @@ def test_mcts_benchmark_recipe_changes_one_setting_and_refuses_bad_ones():
     (["--repeats", "1", "0"], "--repeats and --strong-repeats take"),
     (["--repeats", "4", "--repeat-budget", "0"], "--repeats and --strong-repeats take"),
     (["--strong", "10", "--strong-repeats", "0"], "--repeats and --strong-repeats take"),
-    (["--strong", "10", "--margins", "2", "-1"], "--margins take")])
-def test_mcts_benchmark_stops_on_bad_planner_value_repeats_or_margins_before_any_run(monkeypatch, argv, message):
+    (["--strong", "10", "--margins", "2", "-1"], "--margins take"),
+    (["--weak-variants", "gamma=1.5"], "must lie in"),
+    (["--weak-variants", "simulations=64"], "--weak-variants take"),
+    (["--weak-variants", "gamma"], "--weak-variants take"),
+    (["--weak-variants", "search_in_contact=maybe"], "--weak-variants 'search_in_contact=maybe'")])
+def test_mcts_benchmark_stops_on_bad_planner_value_repeats_margins_or_variants_before_any_run(monkeypatch, argv, message):
     bench = load_benchmark("mcts")
     monkeypatch.setattr("sys.argv", ["mcts.py", *argv])
     monkeypatch.setattr(bench, "run", lambda args: pytest.fail(f"ran despite {argv}"))

@@ -759,15 +759,20 @@ def train_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(),
 PLANNER = MCTSConfig(simulations=16, rollout_steps=0, leaf_value="value", gamma=0.99)
 # The weak prior's planner holds each action for 4 steps: on development seeds it lifted the mean by +57.5
 # over holding for 1 (benchmarks/mcts.py --repeats 1 2 4 8 --repeat-noise 0 1; 8 steps was worse than 4).
-PLANNERS = {"weak prior": dataclasses.replace(PLANNER, prior_temperature=4.0, repeat=4),
+# Holding, it softens its priors further, T = 8 instead of the 4 chosen for a decision at every step:
+# +32.6 and +33.2 per episode, 84 and 87 landings of 100 against 74 and 77, with the planner's noise
+# drawn from two seeds (--weak-variants prior_temperature=2 prior_temperature=8 --repeat-noise 0 1).
+PLANNERS = {"weak prior": dataclasses.replace(PLANNER, prior_temperature=8.0, repeat=4),
             "DAgger": dataclasses.replace(PLANNER, prior_temperature=0.5, search_in_contact=False, gamma=1.0,
                                           override_margin=2.0)}
 # Self-play's targets are the visit counts sharpened (N ** 5): fitted to the raw counts, the greedy
 # network got worse than its start on development seeds (benchmarks/mcts.py --self-play 0 1 2). The other
 # settings tried there, one at a time over 3 training seeds (--recipe FIELD=VALUE), did no better.
+# Its planner decides at every step, with the weak prior's temperature for that (T = 4).
 SELF_PLAY = SelfPlayConfig(generations=6, trained_temperature=1.0,   # a net trained on search is trusted as it is
                            target_temperature=0.2,
-                           mcts=dataclasses.replace(PLANNERS["weak prior"], root_noise=0.25, repeat=1))
+                           mcts=dataclasses.replace(PLANNERS["weak prior"], root_noise=0.25, repeat=1,
+                                                    prior_temperature=4.0))
 
 
 def planner_fingerprint(prior: nn.Module, value: nn.Module | None, config: MCTSConfig) -> str:

@@ -14,9 +14,12 @@ simulation budget, subtree reuse against rebuilding, all on development seeds.
     # the same with one setting of mcts.SELF_PLAY changed (how its recipe was chosen, chapter 7):
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe target_temperature=1
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe trained_temperature=none
-    # the weak prior's planner holding each action for K steps (how mcts.PLANNERS["weak prior"].repeat was chosen):
+    # the weak prior's planner holding each action for K steps (how mcts.PLANNERS["weak prior"].repeat was chosen,
+    # when its priors were at T = 4; the rows fly the course's planner, now at T = 8):
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --repeats 1 2 4 8 --repeat-noise 0 1
-    # ... and with one of its settings changed, against the course's (tried, not kept: chapter 7):
+    # ... and with one of its settings changed, against the course's: how its temperature was chosen (T = 4 then),
+    # and two changes tried and not kept (chapter 7)
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --weak-variants prior_temperature=2 prior_temperature=8 --repeat-noise 0 1
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --weak-variants gamma=1 search_in_contact=false --repeat-noise 0 1
     # each run's learned value at the leaves of the weak prior's planner, against the prior's own value:
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --planner-value 32

@@ -11,7 +11,11 @@ simulation budget, subtree reuse against rebuilding, all on development seeds.
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --strong-repeats 1 4
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --strong 700 --margins 0 2 5
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2     # MCTS self-play, 3 training seeds
-    # the same with one setting of mcts.SELF_PLAY changed (how its recipe was chosen, chapter 7):
+    # the same with settings of mcts.SELF_PLAY changed (how its recipe was chosen, chapter 7). Its planner is the
+    # weak prior's; the planner that decided at every step taught it before (16 simulations, or 32):
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 3 4 --recipe mcts.repeat=1 mcts.prior_temperature=4 mcts.simulations=16
+    OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 3 4 --recipe mcts.repeat=1 mcts.prior_temperature=4
+    # its other settings were chosen with that planner (add its three settings above to repeat those rounds):
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe target_temperature=1
     OMP_NUM_THREADS=1 python benchmarks/mcts.py --budgets --self-play 0 1 2 --recipe trained_temperature=none
     # the weak prior's planner holding each action for K steps (how mcts.PLANNERS["weak prior"].repeat was chosen,

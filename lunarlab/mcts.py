@@ -765,14 +765,15 @@ PLANNER = MCTSConfig(simulations=16, rollout_steps=0, leaf_value="value", gamma=
 PLANNERS = {"weak prior": dataclasses.replace(PLANNER, prior_temperature=8.0, repeat=4),
             "DAgger": dataclasses.replace(PLANNER, prior_temperature=0.5, search_in_contact=False, gamma=1.0,
                                           override_margin=2.0)}
-# Self-play's targets are the visit counts sharpened (N ** 5): fitted to the raw counts, the greedy
-# network got worse than its start on development seeds (benchmarks/mcts.py --self-play 0 1 2). The other
-# settings tried there, one at a time over 3 training seeds (--recipe FIELD=VALUE), did no better.
-# Its planner decides at every step, with the weak prior's temperature for that (T = 4).
+# Self-play's planner is the weak prior's own at the bar's 32 simulations, with root noise. Taught by it, the
+# network lifted its start by +137.9 on development seeds 100-199, on average over five training seeds and better
+# on all five, against +79.2 for the planner that decided at every step (T = 4, 16 simulations; 32 simulations at
+# every step did worse): benchmarks/mcts.py --self-play 0 1 2 3 4 --recipe, chapter 7. Its targets are the visit
+# counts sharpened (N ** 5): fitted to the raw counts, the greedy network got worse than its start on development
+# seeds. The other settings tried, one at a time over 3 training seeds (--recipe FIELD=VALUE), did no better.
 SELF_PLAY = SelfPlayConfig(generations=6, trained_temperature=1.0,   # a net trained on search is trusted as it is
                            target_temperature=0.2,
-                           mcts=dataclasses.replace(PLANNERS["weak prior"], root_noise=0.25, repeat=1,
-                                                    prior_temperature=4.0))
+                           mcts=dataclasses.replace(PLANNERS["weak prior"], simulations=32, root_noise=0.25))
 
 
 def planner_fingerprint(prior: nn.Module, value: nn.Module | None, config: MCTSConfig) -> str:

@@ -175,9 +175,9 @@ def test_mcts_benchmark_recipe_changes_one_setting_and_refuses_bad_ones():
 
     bench = load_benchmark("mcts")
     assert bench.recipe([]) == SELF_PLAY
-    changed = bench.recipe(["episodes=16", "trained_temperature=none", "mcts.simulations=32", "mcts.reuse=false"])
+    changed = bench.recipe(["episodes=16", "trained_temperature=none", "mcts.simulations=8", "mcts.reuse=false"])
     assert (changed.episodes, changed.trained_temperature) == (16, None)
-    assert (changed.mcts.simulations, changed.mcts.reuse, changed.mcts.root_noise) == (32, False, SELF_PLAY.mcts.root_noise)
+    assert (changed.mcts.simulations, changed.mcts.reuse, changed.mcts.root_noise) == (8, False, SELF_PLAY.mcts.root_noise)
     assert changed.target_temperature == SELF_PLAY.target_temperature
     for bad, says in [("bogus=1", "FIELD=VALUE"), ("episodes", "FIELD=VALUE"), ("seed=3", "--self-play"),
                       ("mcts.seed=3", "--self-play"), ("episodes=x", "invalid literal"),

@@ -6,9 +6,10 @@ flight there to be had? :func:`rescue` replays the same seed under the same
 condition (the seed fixes the terrain, the shoves, the wind and the engines'
 noise, so a replay is exact) with **one window** of the pilot's actions
 replaced: for steps ``start`` to ``start + length - 1`` the lander fires one
-fixed action, then the pilot flies on as before. It tries ``tries`` such
-windows, drawn at random before the pilot's failure (lengths 1 to
-``MAX_WINDOW`` steps). The flight is *saved* when one of them lands.
+fixed action, then the pilot flies on as before. It draws ``tries`` such
+windows at random before the pilot's failure (lengths 1 to ``MAX_WINDOW``
+steps) and flies them in turn. The flight is *saved* when one of them lands;
+the windows after it are not flown.
 
 Read the count as a lower bound on what is recoverable, with two cautions:
 
@@ -68,23 +69,26 @@ def with_window(agent: Agent, start: int, length: int, action: int) -> Agent:
 
 def rescue(agent: Agent, seed: int, condition: Perturbation | None, tries: int = 64,
            rng: np.random.Generator | None = None) -> dict:
-    """``agent``'s flight on ``seed`` under ``condition``, and ``tries`` windows of replaced
-    actions: how many of them land, the best return, and the first window that landed."""
+    """``agent``'s flight on ``seed`` under ``condition``, and up to ``tries`` windows of replaced
+    actions, flown in turn until one lands: whether one did (and which), how many were flown,
+    and the best return among them. All ``tries`` windows are drawn first, so ``rng`` moves on
+    by the same amount whether the flight is saved early, late or not at all."""
     if tries < 1:
         raise ValueError(f"tries must be >= 1, got {tries}")
     rng = rng if rng is not None else np.random.default_rng(seed)
     own = run_episode(agent, seed, perturbation=condition)
+    windows = [(int(rng.integers(0, max(len(own) - 1, 1))), int(rng.integers(1, MAX_WINDOW + 1)),
+                int(rng.integers(N_ACTIONS))) for _ in range(tries)]      # (start, length, action)
     result = {"seed": int(seed), "outcome": own.outcome, "steps": len(own), "return": own.ret,
-              "tries": tries, "landed tries": 0, "best return": own.ret, "saved by": None}
-    for _ in range(tries):
-        start = int(rng.integers(0, max(len(own) - 1, 1)))
-        length, action = int(rng.integers(1, MAX_WINDOW + 1)), int(rng.integers(N_ACTIONS))
+              "tries": tries, "tries flown": 0, "best return": own.ret, "saved by": None}
+    for start, length, action in windows:
         episode = run_episode(with_window(agent, start, length, action), seed, perturbation=condition)
+        result["tries flown"] += 1
         result["best return"] = max(result["best return"], episode.ret)
         if episode.outcome == "landed":
-            result["landed tries"] += 1
-            result["saved by"] = result["saved by"] or (start, length, action)
-    result["saved"] = result["landed tries"] > 0
+            result["saved by"] = (start, length, action)
+            break
+    result["saved"] = result["saved by"] is not None
     return result
 
 
@@ -118,7 +122,7 @@ def rescue_table(agent: nn.Module, seeds: Sequence[int], suite: Mapping[str, Per
     key = {"agent": fingerprint(agent), "seeds": seeds, "tries": tries,
            "suite": {name: dataclasses.asdict(p) for name, p in suite.items()}}
     rows = cached("rescue", key, build, code=[this_module])["rows"]
-    columns = ["condition", "seed", "outcome", "steps", "return", "tries", "landed tries", "best return",
+    columns = ["condition", "seed", "outcome", "steps", "return", "tries", "tries flown", "best return",
                "saved by", "saved"]
     return pd.DataFrame(rows, columns=columns)
 

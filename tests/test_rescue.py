@@ -40,12 +40,22 @@ def test_a_window_rejects_bad_arguments_and_batches():
 def test_a_saved_flight_lands_when_replayed_with_its_window():
     # the heuristic crashes this seed in strong wind; one of 8 windows lands it
     seed = DEV_SEEDS[6]
-    result = rescue.rescue(heuristic_policy, seed, WIND, tries=8, rng=np.random.default_rng(0))
-    assert result["outcome"] == "crashed" and result["saved"] and result["landed tries"] >= 1
+    rng = np.random.default_rng(0)
+    result = rescue.rescue(heuristic_policy, seed, WIND, tries=8, rng=rng)
+    assert result["outcome"] == "crashed" and result["saved"] and 1 <= result["tries flown"] <= 8
     start, length, action = result["saved by"]
     assert start < result["steps"] and 1 <= length <= rescue.MAX_WINDOW
     replay = run_episode(rescue.with_window(heuristic_policy, start, length, action), seed, perturbation=WIND)
     assert replay.outcome == "landed" and result["best return"] >= replay.ret > result["return"]
+    # the windows before the one that landed did not land; all 8 were drawn, however many were flown
+    again = np.random.default_rng(0)
+    drawn = [(int(again.integers(0, result["steps"] - 1)), int(again.integers(1, rescue.MAX_WINDOW + 1)),
+              int(again.integers(4))) for _ in range(8)]
+    assert drawn[result["tries flown"] - 1] == (start, length, action)
+    for window in drawn[:result["tries flown"] - 1]:
+        episode = run_episode(rescue.with_window(heuristic_policy, *window), seed, perturbation=WIND)
+        assert episode.outcome != "landed"
+    assert rng.integers(1 << 30) == again.integers(1 << 30)
 
 
 def test_the_table_lists_only_lost_flights_and_is_cached(tmp_path, monkeypatch):

@@ -50,7 +50,7 @@ def test_a_saved_flight_lands_when_replayed_with_its_window():
     # the windows before the one that landed did not land; all 8 were drawn, however many were flown
     again = np.random.default_rng(0)
     drawn = [(int(again.integers(0, result["steps"] - 1)), int(again.integers(1, rescue.MAX_WINDOW + 1)),
-              int(again.integers(4))) for _ in range(8)]
+              int(again.integers(rescue.N_ACTIONS))) for _ in range(8)]
     assert drawn[result["tries flown"] - 1] == (start, length, action)
     for window in drawn[:result["tries flown"] - 1]:
         episode = run_episode(rescue.with_window(heuristic_policy, *window), seed, perturbation=WIND)

@@ -7,6 +7,7 @@ color from chapter to chapter.
 
 from __future__ import annotations
 
+import textwrap
 from typing import Mapping, Sequence
 
 import matplotlib.pyplot as plt
@@ -25,6 +26,26 @@ AGENT_COLORS = {
 }
 ALIASES = {"DQN expert": "expert", "behavioral cloning": "BC"}
 NEUTRAL = "#333333"
+
+
+def wrapped(names: Sequence[str], width: int = 9) -> list[str]:
+    """Tick labels broken over lines, so that long agent names do not run into each other."""
+    return [textwrap.fill(n, width) for n in names]
+
+
+def same_as(series: Mapping[str, Sequence]) -> dict[str, str]:
+    """For each label whose data equal an earlier label's exactly, that earlier label
+    (its line would be drawn under the later one and vanish: the figure says so)."""
+    seen: dict[str, np.ndarray] = {}
+    twins = {}
+    for label, data in series.items():
+        data = np.asarray(data, dtype=float)
+        twin = next((k for k, v in seen.items() if v.shape == data.shape and np.array_equal(v, data)), None)
+        if twin is None:
+            seen[label] = data
+        else:
+            twins[label] = twin
+    return twins
 
 
 def set_style() -> None:
@@ -91,8 +112,11 @@ def reward_parts(totals: Mapping[str, Mapping[str, float]]) -> plt.Figure:
 def episode_trace(parts: Mapping[str, np.ndarray], title: str) -> plt.Figure:
     """Cumulative reward parts over one episode's steps."""
     fig, ax = plt.subplots(figsize=(7.5, 3.8))
-    for name, values in parts.items():
-        ax.plot(np.cumsum(values), label=name)
+    styles = ["-", "--", "-.", ":"]
+    for i, (name, values) in enumerate(parts.items()):
+        total = np.cumsum(values)
+        flat = np.max(np.abs(total)) < 1      # on the zero line with the other flat parts: say so
+        ax.plot(total, ls=styles[i % len(styles)], lw=1.8, label=name + (" (stays near 0)" if flat else ""))
     ax.plot(np.cumsum(sum(parts.values())), color="black", lw=2.5, label="total")
     ax.set_xlabel("step")
     ax.set_ylabel("cumulative reward")
@@ -187,7 +211,13 @@ def dqn_training_curve(history: Mapping, window: int = 50, solved: float = 200.0
         if "best_step" in history:
             ax.axvline(history["best_step"], color="black", ls=":", lw=1.5, label="kept checkpoint")
     ax.axhline(solved, color="black", ls="--", lw=1, label=f"solved ({solved:.0f})")
-    ax.set_ylim(max(-400, np.percentile(returns, 1) - 20), 330)
+    top = 330 if not history.get("val_steps") else max(330, float((vm + vsd).max()) + 10)
+    bottom = max(-400, np.percentile(returns, 1) - 20)
+    hidden = int((returns < bottom).sum())
+    ax.set_ylim(bottom, top)
+    if hidden:
+        ax.text(0.01, 0.02, f"{hidden} episodes below {bottom:.0f} not shown", transform=ax.transAxes,
+                fontsize=8, color="#666666")
     ax.set_xlabel("environment steps")
     ax.set_ylabel("return")
     ax.set_title("Learning to land")
@@ -231,6 +261,7 @@ def return_distribution(result, solved: float = 200.0) -> plt.Figure:
     ax.axvline(solved, color="black", ls="--", lw=1, label=f"solved ({solved:.0f})")
     ax.set_xlabel("return")
     ax.set_ylabel("episodes")
+    ax.yaxis.set_major_locator(plt.MaxNLocator(integer=True))
     ax.set_title(f"{result.name} on {result.n} held-out seeds")
     ax.legend(fontsize=9)
     fig.tight_layout()
@@ -243,7 +274,7 @@ def loss_per_epoch(losses: Sequence[Sequence[float]], title: str = "Cross-entrop
                    labels: Sequence[str] | None = None) -> plt.Figure:
     """Training loss per epoch, one curve per fit (per DAgger round)."""
     fig, ax = plt.subplots(figsize=(8, 3.8))
-    palette = sns.color_palette("crest", len(losses)) if len(losses) > 1 else [color("BC")]
+    palette = sns.color_palette("viridis", len(losses)) if len(losses) > 1 else [color("BC")]
     for i, curve in enumerate(losses):
         ax.plot(np.arange(1, len(curve) + 1), curve, color=palette[i], lw=1.8,
                 label=labels[i] if labels else None)
@@ -253,7 +284,7 @@ def loss_per_epoch(losses: Sequence[Sequence[float]], title: str = "Cross-entrop
     ax.set_ylabel("cross-entropy (log loss)")
     ax.set_title(title)
     if labels:
-        ax.legend(fontsize=8, ncol=min(len(losses), 3))
+        ax.legend(fontsize=9, ncol=min(len(losses), 3), handlelength=3)
     fig.tight_layout()
     return fig
 
@@ -267,7 +298,7 @@ def confusion(expert_actions: np.ndarray, student_actions: np.ndarray,
     share = m / np.maximum(m.sum(axis=1, keepdims=True), 1)
     fig, ax = plt.subplots(figsize=(5.6, 4.4))
     sns.heatmap(share, annot=True, fmt=".0%", cmap="Blues", vmin=0, vmax=1, cbar=False,
-                xticklabels=action_names, yticklabels=action_names, ax=ax)
+                xticklabels=[n.replace(" ", "\n") for n in action_names], yticklabels=action_names, ax=ax)
     ax.set_xlabel("student's action")
     ax.set_ylabel("expert's action")
     ax.set_title(title)
@@ -318,32 +349,49 @@ def dagger_rounds(accuracy: Sequence[float], disagreement: Sequence[float]) -> p
     ax.set_title("Matches the expert on its states (higher is better)", fontsize=10)
     bx.plot(np.arange(len(dis)), dis, marker="o", lw=2, color=color("DAgger"))
     bx.set_title("Disagrees on its own states (lower is better)", fontsize=10)
+    # the same span of percentage points in both panels, so that equal moves look equal
+    span = max(np.ptp(acc), np.ptp(dis)) + 4
     for a, values in ((ax, acc), (bx, dis)):
         a.set_xticks(np.arange(len(acc)))
         a.set_xlim(-0.3, len(acc) - 0.7)
+        mid = (values.min() + values.max()) / 2
+        a.set_ylim(mid - span / 2, mid + span / 2)
         a.set_xlabel("student of round (0 = behavioral cloning)")
         a.set_ylabel("share of states (%)")
+    if len(dis) < len(acc):
+        bx.annotate("never flown\nfor labels", (len(acc) - 1, bx.get_ylim()[0]), xytext=(0, 4),
+                    textcoords="offset points", ha="center", va="bottom", fontsize=9, color="#666666")
     fig.tight_layout()
     return fig
 
 
 def over_episode_time(curves: Mapping[str, Mapping[str, np.ndarray]]) -> plt.Figure:
     """Left: disagreement with the expert against time in the episode (episodes still
-    flying). Right: share of episodes landed (solid) and crashed (dotted) by each step."""
+    flying). Right: share of episodes landed and crashed (dotted) by each step, over the steps
+    where they happen."""
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4))
-    for name, c in curves.items():
+    styles = ["-", "--", "-."]                    # curves that coincide stay visible
+    crashes = False
+    for i, (name, c) in enumerate(curves.items()):
         if "disagreement" in c:
             ax.plot(np.asarray(c["disagreement"]) * 100, color=color(name), lw=1.5, label=name)
-        bx.plot(np.asarray(c["landed"]) * 100, color=color(name), lw=2.2, label=f"{name} landed")
+        landed = np.asarray(c["landed"]) * 100
+        bx.plot(landed, styles[i % len(styles)], color=color(name), lw=2.2,
+                label=f"{name} landed ({landed[-1]:.0f}% in all)")
         if np.any(c["crashed"]):
+            crashes = True
             bx.plot(np.asarray(c["crashed"]) * 100, ":", color=color(name), lw=2, label=f"{name} crashed")
+    # from a little before the first landing to a little after the last one
+    moving = [np.flatnonzero(np.diff(np.asarray(c[k]))) for c in curves.values() for k in ("landed", "crashed")]
+    moving = np.concatenate([m for m in moving if len(m)] or [np.array([0, len(next(iter(curves.values()))["landed"])])])
+    bx.set_xlim(max(0, moving.min() - 30), moving.max() + 30)
     ax.set_xlabel("step within the episode")
     ax.set_ylabel("actions unlike the expert's (%)")
     ax.set_title("Disagreement, among episodes still flying")
     ax.set_ylim(-3, 103)
     bx.set_xlabel("step within the episode")
     bx.set_ylabel("episodes so far (%)")
-    bx.set_title("Landings (and crashes) by each step")
+    bx.set_title("Landings and crashes by each step" if crashes else "Landings by each step")
     for a in (ax, bx):
         a.legend(fontsize=9)
     fig.tight_layout()
@@ -357,7 +405,8 @@ def sample_efficiency(n_episodes: Sequence[int], returns: Mapping[str, np.ndarra
     for name, r in returns.items():
         r = np.asarray(r, dtype=float)
         ax.plot(n_episodes, r.mean(axis=1), marker="o", lw=2, color=color(name), label=f"{name} (mean)")
-        ax.fill_between(n_episodes, r.min(axis=1), r.max(axis=1), color=color(name), alpha=0.18)
+        ax.fill_between(n_episodes, r.min(axis=1), r.max(axis=1), color=color(name), alpha=0.18,
+                        label=f"{name} (lowest to highest of {r.shape[1]} repeats)")
     if expert_mean is not None:
         ax.axhline(expert_mean, color=color("expert"), ls="--", lw=1.2, label="expert")
     ax.set_xscale("log")
@@ -385,6 +434,7 @@ def selfplay_generations(history: Mapping, title: str = "Evaluation reward acros
         ax.scatter(gens[accepted], values[accepted], color=color("self-play"), zorder=3, s=40)
         ax.scatter(gens[~accepted], values[~accepted], facecolor="white", edgecolor=color("self-play"),
                    zorder=3, s=40)
+    ax.set_xticks(gens)
     ax.set_xlabel("generation (filled: joined the league, hollow: rejected by the gate)")
     ax.set_ylabel("mean return")
     ax.set_title(title)
@@ -409,9 +459,16 @@ def selfplay_losses(history: Mapping, terms: Sequence[str]) -> plt.Figure:
 
 def win_rate_heatmap(matrix: np.ndarray, labels: Sequence[str]) -> plt.Figure:
     """The league's win-rate matrix: share of paired episodes the row member wins against the column."""
-    fig, ax = plt.subplots(figsize=(1.0 * len(labels) + 2.5, 0.8 * len(labels) + 1.8))
-    sns.heatmap(np.asarray(matrix) * 100, annot=True, fmt=".0f", cmap="vlag", center=50, vmin=0, vmax=100,
-                xticklabels=labels, yticklabels=labels, cbar_kws={"label": "row wins (%)"}, ax=ax)
+    k = len(labels)
+    fig, ax = plt.subplots(figsize=(max(1.0 * k + 2.5, 6.0), 0.8 * k + 1.8))
+    self_match = np.eye(k, dtype=bool)      # a member does not play itself: no colour, a dash
+    sns.heatmap(np.asarray(matrix) * 100, mask=self_match, annot=True, fmt=".0f", cmap="vlag", center=50,
+                vmin=0, vmax=100, xticklabels=labels, yticklabels=labels, cbar_kws={"label": "row wins (%)"},
+                ax=ax)
+    ax.set_facecolor("#f2f2f2")
+    ax.grid(False)
+    for i in range(k):
+        ax.text(i + 0.5, i + 0.5, "–", ha="center", va="center", fontsize=14, color="#999999")
     ax.set_xlabel("opponent")
     ax.set_ylabel("league member")
     ax.set_title("Who beats whom, on the same seeds and conditions")
@@ -473,7 +530,7 @@ def gate_margins(diffs: Mapping[str, np.ndarray], near: float = 5.0, span: float
         ax.hist(np.clip(d, -span, span), bins=bins, color=color("self-play"))
         ax.axvline(0, color=NEUTRAL, lw=0.8)
         ax.set_title(f"{kind}: won {100 * np.mean(d > 0):.0f}%", fontsize=11)
-        ax.set_xlabel("candidate - champion")
+        ax.set_xlabel(f"candidate - champion (clipped at ±{span:g})")
     np.atleast_1d(axes)[0].set_ylabel("paired seeds")
     fig.suptitle(f"Gate episodes, paired: candidate minus champion (within {near:g} points shaded)",
                  fontweight="bold")
@@ -517,7 +574,7 @@ def rescued_flights(table, summary, allowed: float | None = None) -> plt.Figure:
 def agent_bars(results: Sequence, report: Mapping[str, tuple[float, float]] | None = None) -> plt.Figure:
     """Mean return per agent with its 95% CI (``results``: EvalResults), and the report's
     mean ± std (``report[label] = (mean, std)``, 20 episodes) as hollow diamonds beside them."""
-    fig, ax = plt.subplots(figsize=(8, 4.2))
+    fig, ax = plt.subplots(figsize=(10.5, 4.2))
     for i, r in enumerate(results):
         lo, hi = r.ci()
         ax.bar(i, r.mean, 0.6, color=color(r.name), alpha=0.85)
@@ -528,10 +585,10 @@ def agent_bars(results: Sequence, report: Mapping[str, tuple[float, float]] | No
         ax.errorbar(i + 0.38, m, yerr=s, fmt="D", mfc="white", mec="black", color="black", capsize=3,
                     label="the report: mean ± std (spread), 20 episodes" if k == 0 else None)
     ax.axhline(200, color="black", ls="--", lw=1, label="solved (200)")
-    ax.set_xticks(np.arange(len(results)), [r.name for r in results], rotation=15)
+    ax.set_xticks(np.arange(len(results)), wrapped([r.name for r in results]))
     ax.set_ylabel("return")
     ax.set_title("Every agent on the held-out seeds")
-    ax.legend(fontsize=9, loc="lower right")
+    ax.legend(fontsize=9, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     return fig
 
@@ -562,10 +619,11 @@ def return_strips(results: Sequence) -> plt.Figure:
     seen = {}
     for h, lab in zip(handles, labels):
         seen.setdefault(lab, h)
-    ax.legend(seen.values(), seen.keys(), fontsize=9, loc="lower left", title="outcome")
+    ax.legend(seen.values(), seen.keys(), fontsize=9, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              title="outcome")
     ax.axhline(200, color="black", ls="--", lw=1)
     ax.set_xlabel("")
-    ax.tick_params(axis="x", rotation=15)
+    ax.set_xticks(np.arange(len(names)), wrapped(names))
     ax.set_title("Returns, one dot per held-out seed")
     fig.tight_layout()
     return fig
@@ -596,7 +654,7 @@ def paired_heatmap(names: Sequence[str], mean: np.ndarray, excludes_zero: np.nda
     ax.set_ylabel("")
     ax.grid(False)
     ax.set_title("Paired differences on the same seeds (* : 95% CI excludes 0)")
-    ax.tick_params(axis="x", rotation=20)
+    ax.set_xticks(np.arange(k) + 0.5, names, rotation=20, ha="right")
     ax.tick_params(axis="y", rotation=0)
     fig.tight_layout()
     return fig
@@ -610,6 +668,10 @@ def robustness_sweeps(sweeps: Mapping[str, Mapping[str, Sequence]], report_marks
     shows the mean return, the bottom row the share of episodes that crashed or hovered.
     ``report_marks[agent]`` adds a note to the agent's legend label (e.g. fewer seeds)."""
     params = list(sweeps)
+    agents = list(sweeps[params[0]])
+    # an agent that flew exactly the flights of another (self-play that kept its start) is drawn
+    # dashed and hollow on top of it, and says so
+    twins = same_as({a: np.concatenate([r.returns for p in params for _, r in sweeps[p][a]]) for a in agents})
     fig, axes = plt.subplots(2, len(params), figsize=(4.2 * len(params), 7), sharey="row", squeeze=False)
     for j, param in enumerate(params):
         top, bottom = axes[0, j], axes[1, j]
@@ -620,9 +682,14 @@ def robustness_sweeps(sweeps: Mapping[str, Mapping[str, Sequence]], report_marks
             fails = np.array([100 * r.failures / r.n for _, r in points])
             label = agent + (f" ({report_marks[agent]})" if report_marks and agent in report_marks else "")
             c = color(agent)
-            top.plot(levels, means, marker="o", lw=2, color=c, label=label)
-            top.fill_between(levels, cis[:, 0], cis[:, 1], color=c, alpha=0.15)
-            bottom.plot(levels, fails, marker="o", lw=2, color=c, label=label)
+            style = dict(marker="o", lw=2, color=c)
+            if agent in twins:
+                label += f" (the same flights as {twins[agent]})"
+                style.update(ls="--", mfc="white")
+            top.plot(levels, means, label=label, **style)
+            if agent not in twins:
+                top.fill_between(levels, cis[:, 0], cis[:, 1], color=c, alpha=0.15)
+            bottom.plot(levels, fails, label=label, **style)
         top.axhline(200, color="black", ls="--", lw=1)
         top.set_title(param)
         bottom.set_xlabel(param)
@@ -630,9 +697,9 @@ def robustness_sweeps(sweeps: Mapping[str, Mapping[str, Sequence]], report_marks
     axes[0, 0].set_ylabel("mean return (band: 95% CI)")
     axes[1, 0].set_ylabel("failures: crashed or hovered (%)")
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), fontsize=9,
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 3), fontsize=9,
                bbox_to_anchor=(0.5, -0.01), frameon=False)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     return fig
 
 
@@ -649,7 +716,20 @@ def experience_panels(points: Mapping[str, Mapping[str, float]], returns: Mappin
         used = {a: p[kind] for a, p in points.items() if p.get(kind, 0) > 0}
         for agent, x in used.items():
             ax.scatter([x], [returns[agent]], s=90, color=color(agent), edgecolor="black", zorder=3, label=agent)
-            ax.annotate(agent, (x, returns[agent]), xytext=(6, -12), textcoords="offset points", fontsize=9)
+        # labels below their points, but of two close points (within a factor 3 in x and 10
+        # points of return) the higher one's label goes above, or the second's if they are level
+        order = sorted(used, key=used.get)
+        above = dict.fromkeys(order, False)
+        for a, b in zip(order, order[1:]):
+            dy = returns[b] - returns[a]
+            if used[b] < 3 * used[a] and abs(dy) < 10:
+                if abs(dy) < 3:
+                    above[b] = not above[a]
+                else:
+                    above[a if dy < 0 else b] = True
+        for agent in order:
+            ax.annotate(agent, (used[agent], returns[agent]), xytext=(6, 6) if above[agent] else (6, -13),
+                        textcoords="offset points", fontsize=9)
         if kind == kinds[0] and curves:
             for agent, (xs, ys) in curves.items():
                 ax.plot(xs, ys, color=color(agent), lw=1.2, alpha=0.7, label=f"{agent}: validation during training")
@@ -662,8 +742,9 @@ def experience_panels(points: Mapping[str, Mapping[str, float]], returns: Mappin
         ax.set_xlabel(kind + " (log scale)")
         ax.set_title(kind)
     np.atleast_1d(axes)[0].set_ylabel("mean return")
-    np.atleast_1d(axes)[0].legend(fontsize=8, loc="lower left")
-    fig.tight_layout()
+    handles, labels = np.atleast_1d(axes)[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), fontsize=9, frameon=False)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     return fig
 
 
@@ -672,13 +753,18 @@ def ci_width_curve(n_episodes: Sequence[int], widths: Mapping[str, Sequence[floa
     """Width of a 95% CI against the number of evaluation episodes, one line per quantity
     (``widths[label][k]`` at ``n_episodes[k]``); ``marks[label] = y`` draws a horizontal
     reference (a difference the CI must be narrower than to tell two agents apart)."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig, ax = plt.subplots(figsize=(9, 4.2))
     pair_markers = iter("s^vDP" * 4)
+    twins = same_as(widths)        # equal widths would hide a line: drawn hollow on top, and named
     for label, w in widths.items():
         paired = not label.startswith("mean")
         agent = label.split(": ", 1)[-1].split(" - ")[0]
-        ax.plot(n_episodes, w, "--" if paired else "-", marker=next(pair_markers) if paired else "o", lw=2,
-                color=color(agent), label=label)
+        style = dict(ls="--" if paired else "-", marker=next(pair_markers) if paired else "o", lw=2,
+                     color=color(agent))
+        if label in twins:
+            style.update(ls=":", mfc="white")
+            label += f" (= {twins[label].split(': ', 1)[-1]})"
+        ax.plot(n_episodes, w, label=label, **style)
     for label, y in (marks or {}).items():
         ax.axhline(y, color="gray", ls=":", lw=1.2)
         ax.annotate(label, (n_episodes[-1], y), xytext=(-4, 3), textcoords="offset points", ha="right",
@@ -692,7 +778,7 @@ def ci_width_curve(n_episodes: Sequence[int], widths: Mapping[str, Sequence[floa
     ax.set_xlabel("evaluation episodes")
     ax.set_ylabel("width of the 95% CI (return)")
     ax.set_title("How many flights a verdict needs")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     return fig
 
@@ -730,9 +816,16 @@ def pipeline(missing: Sequence[str] = ()) -> plt.Figure:
         else:
             start, end, style = (x0 + w / 2, y0), (x1 - w / 2, y1), "arc3,rad=0"
             mid = ((x0 + x1) / 2, (y0 + y1) / 2 + 0.08)
+        ha = "center"
+        if y1 > y0 and abs(x1 - x0) <= 3:      # rising edge: the label on its upper left side
+            ha, mid = "right", (mid[0] - 0.12, mid[1])
+        elif y1 < y0:                          # falling edge: on its upper right side
+            ha, mid = "left", (mid[0] + 0.12, mid[1])
+        elif abs(x1 - x0) <= 3:                # between two boxes side by side: one word a line
+            text = text.replace(" ", "\n")
         ax.annotate("", xy=end, xytext=start, arrowprops=dict(arrowstyle="-|>", color="#555555", lw=1.4,
                                                               connectionstyle=style, ls=ls, shrinkA=1, shrinkB=1))
-        ax.text(*mid, text, ha="center", va="bottom", fontsize=8.5, color="#444444")
+        ax.text(*mid, text, ha=ha, va="bottom", fontsize=8.5, color="#444444")
     for label, chapter, signal, (x, y) in PIPELINE:
         c = color(label)
         dashed = label in missing
@@ -768,8 +861,8 @@ def snapshot_fidelity(curves: Mapping[str, tuple[np.ndarray, np.ndarray]], first
         ax.plot(np.asarray(steps), np.maximum(np.asarray(err, dtype=float), floor), lw=1.8, color=c, label=label)
     if first_contact is not None:
         ax.axvline(first_contact, color=NEUTRAL, ls="--", lw=1)
-        ax.annotate("first leg contact", (first_contact, 1.0), xytext=(-6, 0), textcoords="offset points",
-                    ha="right", va="top", fontsize=9, color=NEUTRAL)
+        ax.annotate("first leg contact", (first_contact, floor), xytext=(-4, 4), textcoords="offset points",
+                    ha="right", va="bottom", rotation=90, fontsize=9, color=NEUTRAL)
     ax.axhline(floor, color="#999999", lw=0.8, ls=":")
     ax.set_yscale("log")
     ax.set_ylim(floor / 3, 30)
@@ -880,6 +973,6 @@ def search_actions(counts: Sequence[Sequence[int]], action_names: Sequence[str])
     ax.set_ylabel("share of the planner's actions")
     ax.set_xlabel("")
     ax.set_title("The actions the search selected, by generation")
-    ax.legend(title="generation", fontsize=8, ncol=len(counts))
+    ax.legend(title="generation", fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     return fig

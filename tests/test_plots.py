@@ -36,3 +36,12 @@ def test_rescued_flights_draws_the_summary_it_is_given():
     fig = plots.rescued_flights(table, room, allowed=1)
     widths = [p.get_width() for p in fig.axes[0].patches]
     assert widths == [1, 0, 1, 1, 1, 2]     # not saved (a, b, suite), then saved (a, b, suite)
+
+
+def test_a_line_hidden_under_an_identical_one_is_named():
+    twins = plots.same_as({"expert": [1.0, 2.0], "DAgger": [1.0, 2.5], "self-play": [1.0, 2.5], "BC": [1.0]})
+    assert twins == {"self-play": "DAgger"}
+    fig = plots.ci_width_curve([10, 20], {"mean: DAgger": [9.0, 6.0], "mean: self-play": [9.0, 6.0]})
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert labels == ["mean: DAgger", "mean: self-play (= DAgger)"]
+    assert fig.axes[0].lines[1].get_linestyle() == ":"

@@ -382,9 +382,10 @@ def over_episode_time(curves: Mapping[str, Mapping[str, np.ndarray]]) -> plt.Fig
             crashes = True
             bx.plot(np.asarray(c["crashed"]) * 100, ":", color=color(name), lw=2, label=f"{name} crashed")
     # from a little before the first landing to a little after the last one
-    moving = [np.flatnonzero(np.diff(np.asarray(c[k]))) for c in curves.values() for k in ("landed", "crashed")]
-    moving = np.concatenate([m for m in moving if len(m)] or [np.array([0, len(next(iter(curves.values()))["landed"])])])
-    bx.set_xlim(max(0, moving.min() - 30), moving.max() + 30)
+    moving = np.concatenate([np.flatnonzero(np.diff(np.asarray(c[k]))) for c in curves.values()
+                             for k in ("landed", "crashed")])
+    if len(moving):
+        bx.set_xlim(max(0, moving.min() - 30), moving.max() + 30)
     ax.set_xlabel("step within the episode")
     ax.set_ylabel("actions unlike the expert's (%)")
     ax.set_title("Disagreement, among episodes still flying")

@@ -38,7 +38,8 @@ ABLATIONS = {
     "1-step returns": {"n_step": 1},
     "vanilla DQN target": {"double": False},
     "time-limit cut is terminal": {"truncation_is_terminal": True},
-    "keep the last checkpoint": {"select_by": "last"},
+    "keep the last checkpoint": {"select_by": "last", "patience": None},
+    "no early stopping": {"patience": None},
     "constant learning rate": {"lr_schedule": "constant"},
 }
 

@@ -26,7 +26,12 @@ Design choices (what each one buys is measured in ``benchmarks/``):
   whose gradient is the same for every error beyond 1, settles where the
   rare large targets' pull balances the many small ones (about 4). An expert
   that values rest that little fidgets on the ground until the time limit.
-* **Checkpoint selection on validation seeds** (never the evaluation seeds).
+* **Checkpoint selection on validation seeds** (never the evaluation seeds), and
+  **early stopping**: once ``patience`` validations in a row have not beaten the
+  best, training ends. The schedules (epsilon, learning rate) stay those of
+  ``total_steps``, so a run that stops early is the first part of the full run,
+  step for step, and keeps the same checkpoint whenever the full run's best came
+  before the stop.
 """
 
 from __future__ import annotations
@@ -82,6 +87,7 @@ class DQNConfig:
     eval_every: int = 25_000            # env steps between validation runs
     eval_start: int = 300_000           # first validation run
     select_by: str = "mean_minus_std"   # how validation picks the checkpoint
+    patience: int | None = 4            # stop after this many validations in a row without a new best
     double: bool = True                 # False: vanilla DQN target (max over the target net)
     truncation_is_terminal: bool = False  # True: the classic bug (time-limit cuts end the sum)
 
@@ -123,6 +129,11 @@ class DQNConfig:
              f"need 0 <= eps_end <= eps_start={self.eps_start} <= 1")
         need(0.0 < self.eps_fraction <= 1.0, "eps_fraction", "must lie in (0, 1]")
         need(self.select_by in SELECT_BY, "select_by", f"allowed are {SELECT_BY}")
+        need(self.patience is None or (isinstance(self.patience, int) and not isinstance(self.patience, bool)
+                                       and self.patience >= 1), "patience",
+             "must be None (train all total_steps) or an integer >= 1")
+        need(self.patience is None or self.select_by != "last", "patience",
+             'must be None with select_by="last" (no best checkpoint to wait for)')
         need(self.learning_starts < self.total_steps, "learning_starts",
              f"must be smaller than total_steps={self.total_steps}")
         for name in ("dueling", "double", "truncation_is_terminal"):
@@ -306,6 +317,7 @@ def train_dqn(config: DQNConfig = DQNConfig(), progress: bool = True) -> dict:
                                "val_mean": [], "val_std": [], "val_score": []}
     best = {"score": -math.inf, "state": copy.deepcopy(q_net.state_dict()), "step": 0}
     step, grad_steps, update_budget, next_eval = 0, 0, 0.0, max(cfg.eval_start, cfg.eval_every)
+    since_best = 0      # validations in a row without a new best (early stopping)
     loss_sum, loss_count = 0.0, 0
     bar = progress_bar(total=cfg.total_steps, disable=not progress, desc="DQN", unit="step", unit_scale=True)
 
@@ -386,11 +398,16 @@ def train_dqn(config: DQNConfig = DQNConfig(), progress: bool = True) -> dict:
             history["val_score"].append(score)
             if cfg.select_by == "last" or score > best["score"]:
                 best = {"score": score, "state": copy.deepcopy(q_net.state_dict()), "step": step}
+                since_best = 0
+            else:
+                since_best += 1
+            if cfg.patience is not None and since_best >= cfg.patience:
+                break           # early stopping: the best is `patience` validations old
 
     bar.close()
     for env in envs:
         env.close()
-    history.update(env_steps=step, grad_steps=grad_steps, best_step=best["step"],
+    history.update(env_steps=step, grad_steps=grad_steps, best_step=best["step"], stopped_early=step < cfg.total_steps,
                    best_score=float(best["score"]), wall_seconds=time.perf_counter() - start_time)
     return {"state_dict": best["state"], "history": history, "config": dataclasses.asdict(cfg)}
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from lunarlab.dqn import DQNConfig, double_dqn_target, load_expert, load_state, make_q_net, train_dqn
+from lunarlab.dqn import (DQNConfig, double_dqn_target, load_expert, load_state, make_q_net, train_dqn,
+                          validation_score)
 from lunarlab.nets import PolicyNet
 
 TINY = dict(total_steps=3_000, n_envs=4, learning_starts=1_000, buffer_size=5_000, batch_size=32,
@@ -93,6 +94,40 @@ def test_tiny_training_is_repeatable(tiny_artifact):
     assert again["history"]["episode_returns"] == tiny_artifact["history"]["episode_returns"]
     for k, v in tiny_artifact["state_dict"].items():
         assert torch.equal(v, again["state_dict"][k])
+
+
+def test_early_stopping_is_the_first_part_of_the_full_run():
+    """With ``patience`` the run stops after that many validations without a new best, and
+    what it trained is the full run's first part: the same validations, the same kept checkpoint."""
+    cfg = dict(TINY, total_steps=6_000, eval_every=1_000, eval_start=1_000)
+    full = train_dqn(DQNConfig(**cfg, patience=None), progress=False)
+    scores = full["history"]["val_score"]
+    assert len(scores) == 6 and not full["history"]["stopped_early"]
+    # where patience=1 must stop: at the first validation that does not beat the best before it
+    best, stop = -math.inf, None
+    for i, s in enumerate(scores):
+        if s > best:
+            best = s
+        elif stop is None:
+            stop = i
+    assert stop is not None, f"every validation improved ({scores}): pick a run that stalls"
+    early = train_dqn(DQNConfig(**cfg, patience=1), progress=False)
+    h = early["history"]
+    assert h["stopped_early"] and h["env_steps"] == full["history"]["val_steps"][stop] < 6_000
+    assert h["val_score"] == scores[:stop + 1]
+    for key in ("episode_returns", "losses"):     # the same training, step for step, up to the stop
+        assert h[key] == full["history"][key][:len(h[key])] and h[key]
+    # the kept checkpoint is the best of the validations it ran, and flies that score again
+    assert h["best_step"] == h["val_steps"][int(np.argmax(scores[:stop + 1]))]
+    assert validation_score(load_state(make_q_net(DQNConfig(**cfg)), early["state_dict"]))[0] == h["best_score"]
+
+
+def test_patience_needs_a_score_to_wait_for():
+    with pytest.raises(ValueError, match="patience"):
+        DQNConfig(select_by="last")
+    with pytest.raises(ValueError, match="patience"):
+        DQNConfig(patience=0)
+    DQNConfig(select_by="last", patience=None)
 
 
 def test_artifact_round_trips_weights_only(tiny_artifact, tmp_path):

@@ -21,12 +21,16 @@ cache folder) and then loads what the first saved.
 An artifact is a dict that ``torch.save`` can store under ``weights_only``:
 tensors, state dicts, numbers, strings, and lists/tuples/dicts of them.
 The cache lives in ``.cache/lunarlab`` inside the checkout (set
-``LUNARLAB_CACHE`` to put it elsewhere).
+``LUNARLAB_CACHE`` to put it elsewhere). With ``LUNARLAB_BUILD_LOG`` set to a
+file, every build appends one JSON line to it: the artifact, its wall-clock and
+CPU seconds (this process and the workers it forked), and how deep inside other
+builds it ran (``benchmarks/build_log.py`` sums a log up).
 """
 
 from __future__ import annotations
 
 import ast
+import contextlib
 import dataclasses
 import hashlib
 import importlib.abc
@@ -37,6 +41,7 @@ import json
 import os
 import sys
 import tempfile
+import time
 import warnings
 from pathlib import Path
 from types import ModuleType
@@ -241,13 +246,46 @@ def cached(name: str, config: Any, build: Callable[[Any], dict],
     try:
         if not refresh and (artifact := _load(path, warn=False)) is not None:  # built while we waited
             return artifact
-        artifact = build(config)
+        with _logged_build(path.name):
+            artifact = build(config)
         if not isinstance(artifact, dict):
             raise TypeError(f"build for {name!r} must return a dict, returned {type(artifact).__name__}")
         save_atomic(artifact, path)
         return artifact
     finally:
         lock.release()
+
+
+_DEPTH = [0]     # builds running in this process, one inside another
+
+
+def _cpu_seconds() -> float:
+    """CPU seconds of this process and of the (finished) workers it forked (on Windows, which
+    has no ``resource`` module and no fork, this process's alone)."""
+    try:
+        import resource
+    except ImportError:
+        return time.process_time()
+    own, workers = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + workers.ru_utime + workers.ru_stime
+
+
+@contextlib.contextmanager
+def _logged_build(artifact: str):
+    """Time one build; with ``LUNARLAB_BUILD_LOG`` set, append it there as a JSON line."""
+    log = os.environ.get("LUNARLAB_BUILD_LOG")
+    wall, cpu = time.time(), _cpu_seconds()
+    _DEPTH[0] += 1
+    try:
+        yield
+    finally:
+        _DEPTH[0] -= 1
+        if log:
+            line = {"artifact": artifact, "started": round(wall, 1), "seconds": round(time.time() - wall, 2),
+                    "cpu_seconds": round(_cpu_seconds() - cpu, 2), "depth": _DEPTH[0], "pid": os.getpid(),
+                    "ppid": os.getppid()}
+            with open(log, "a") as f:     # one short line per write: lines of two processes do not mix
+                f.write(json.dumps(line) + "\n")
 
 
 def _load(path: Path, warn: bool = True) -> dict | None:

@@ -182,3 +182,31 @@ def test_a_failed_build_frees_the_artifact_for_the_next_one():
         artifacts.cached("fragile", Cfg(), broken)
     build, calls = counting_build()
     assert artifacts.cached("fragile", Cfg(), build)["history"] == [1.0, 2.0] and len(calls) == 1
+
+
+def test_build_log_records_each_build_and_its_nesting(tmp_path, monkeypatch):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    log = tmp_path / "builds.jsonl"
+    monkeypatch.setenv("LUNARLAB_BUILD_LOG", str(log))
+
+    def inner(cfg):
+        time.sleep(0.2)
+        return {"x": cfg.size}
+
+    def outer(cfg):
+        return {"y": artifacts.cached("inner", cfg, inner)["x"] + 1}
+
+    assert artifacts.cached("outer", Cfg(), outer) == {"y": 4}
+    artifacts.cached("outer", Cfg(), outer)                 # loaded: no second line
+    rows = [json.loads(line) for line in log.read_text().splitlines()]
+    assert [r["artifact"].rsplit("-", 1)[0] for r in rows] == ["inner", "outer"]
+    assert [r["depth"] for r in rows] == [1, 0]
+    assert rows[0]["seconds"] >= 0.2 and rows[1]["seconds"] >= rows[0]["seconds"]
+    # the summary subtracts the nested build from the outer one's own time
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "build_log.py"
+    out = subprocess.run([sys.executable, str(script), str(log)], capture_output=True, text=True, check=True).stdout
+    assert "2 builds" in out and "inner" in out and "outer" in out

@@ -204,6 +204,27 @@ def horizon_sweep(horizons, seeds, config: RoadConfig = RoadConfig()) -> dict:
             "epsilon_max": eps_max}
 
 
+def load_horizon_sweep(horizons, seeds, config: RoadConfig = RoadConfig()) -> dict:
+    """:func:`horizon_sweep` through the artifact cache (:mod:`lunarlab.artifacts`, which
+    brings torch in for its file format): it takes about a minute, and each build of
+    the book runs the chapter three times."""
+    import lunarlab.road as this_module
+    from .artifacts import cached
+
+    def build(_) -> dict:
+        sweep = horizon_sweep(horizons, seeds, config)
+        return {"horizons": sweep["horizons"].tolist(), "costs": {k: v.tolist() for k, v in sweep["costs"].items()},
+                "epsilon": sweep["epsilon"].tolist(), "epsilon_max": sweep["epsilon_max"].tolist()}
+
+    key = {"horizons": [int(h) for h in horizons], "seeds": [int(s) for s in seeds],
+           "config": dataclasses.asdict(config)}
+    stored = cached("road-horizon-sweep", key, build, code=[this_module])
+    return {"horizons": np.asarray(stored["horizons"]),
+            "costs": {k: np.asarray(v, dtype=float) for k, v in stored["costs"].items()},
+            "epsilon": np.asarray(stored["epsilon"], dtype=float),
+            "epsilon_max": np.asarray(stored["epsilon_max"], dtype=float)}
+
+
 def disagreement(road: Road, learner: Policy, states, tol: float) -> float:
     """Share of ``states`` where the learner's move differs from the expert's by more than ``tol``."""
     return float(disagreement_by_state(road, learner, states, tol).mean())

@@ -62,3 +62,17 @@ def test_noise_matched_demonstrations_keep_bc_on_the_road():
     result = road.run_experiment(7, dataclasses.replace(c, demo_noise=c.test_noise,
                                                         demo_spread=c.test_spread))
     assert result.final_off_road("BC") <= 2, result.summary()
+
+
+def test_cached_horizon_sweep_is_the_sweep(tmp_path, monkeypatch):
+    monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path))
+    config = road.RoadConfig(dagger_rounds=1)
+    direct = road.horizon_sweep([20, 40], [1], config)
+    for _ in range(2):                     # built, then loaded
+        cached = road.load_horizon_sweep([20, 40], [1], config)
+        np.testing.assert_array_equal(cached["horizons"], direct["horizons"])
+        for k in ("epsilon", "epsilon_max"):
+            np.testing.assert_array_equal(cached[k], direct[k])
+        for name, c in direct["costs"].items():
+            np.testing.assert_array_equal(cached["costs"][name], c)
+    assert len(list(tmp_path.glob("road-horizon-sweep-*.pt"))) == 1

@@ -8,7 +8,7 @@ export PYTHONHASHSEED := 0
 export SDL_VIDEODRIVER := dummy
 unexport MPLBACKEND
 
-.PHONY: book test unit unit-student unit-library nbval html browser notebooks student lab clean clean-cache help
+.PHONY: book test unit unit-student unit-library nbval nbval-first nbval-rest html browser notebooks student lab clean clean-cache help
 
 help:
 	@echo "make book      set up, then build the HTML book into _build/html"
@@ -46,7 +46,7 @@ lab: $(BIN)/.installed
 ALLOW_ROOT = $(if $(filter 0,$(shell id -u)),--allow-root)
 
 # Pages written by the build and by nbval keep no progress bars (lunarlab/progress.py).
-html nbval: export LUNARLAB_PROGRESS := 0
+html nbval nbval-first nbval-rest: export LUNARLAB_PROGRESS := 0
 
 html: $(BIN)/.installed
 	rm -rf _build/extra && $(BIN)/python -m lunarlab.book notebooks --out _build/extra/notebooks
@@ -67,22 +67,38 @@ unit: $(BIN)/.installed
 unit-student: $(BIN)/.installed
 	$(BIN)/python -m pytest -q -p no:cacheprovider $(STUDENT_RUN)
 
+# At low priority (nice): beside the trainings of `make test` it takes the cores they leave idle.
 unit-library: $(BIN)/.installed
-	$(BIN)/python -m pytest -q tests --ignore=tests/test_browser.py --deselect $(STUDENT_RUN)
+	nice -n 10 $(BIN)/python -m pytest -q tests --ignore=tests/test_browser.py --deselect $(STUDENT_RUN)
 
+# nbval on every chapter; nbval-first on NBVAL_FIRST, nbval-rest on the others (make test runs them apart).
+# A cell may wait for a model that another process is training, hence the long cell timeout.
+NBVAL_FIRST := book/08-comparison.md
+NBVAL := $(BIN)/python -m pytest -q --nbval-lax --nbval-current-env --nbval-cell-timeout=3600 -p no:cacheprovider
+CHAPTERS = $$($(BIN)/python -c "from lunarlab.book import ROOT, chapters; print(' '.join(str(p.relative_to(ROOT)) for p in chapters() if str(p.relative_to(ROOT)) not in '$(1)'.split()))")
 nbval: $(BIN)/.installed
-	$(BIN)/python -m pytest -q --nbval-lax --nbval-current-env --nbval-cell-timeout=1800 -p no:cacheprovider $$($(BIN)/python -c "from lunarlab.book import chapters; print(' '.join(str(p) for p in chapters()))")
+	$(NBVAL) $(call CHAPTERS,)
+
+nbval-first: $(BIN)/.installed
+	$(NBVAL) $(NBVAL_FIRST)
+
+nbval-rest: $(BIN)/.installed
+	$(NBVAL) $(call CHAPTERS,$(NBVAL_FIRST))
 
 browser: $(BIN)/.installed
 	$(BIN)/python -m pytest -q -rs tests/test_browser.py
 
-# After the unit tests (whose student-edition run trains chapters 1-7 in a fresh clone), nbval
-# and the -W build execute every chapter side by side, one core each; whichever reaches a model
-# still missing (chapter 8's, in a fresh clone) trains it while the other waits for it. Each
-# prints its output when it ends.
-test: unit
-	@echo "nbval and the -W build, side by side"
-	$(MAKE) --no-print-directory -j2 --output-sync=target nbval html
+# In a fresh clone, first three processes side by side: the student edition's run (chapters 1-7, two
+# at a time), nbval on chapter 8, which needs every agent and so starts training the expert at once
+# and then builds whatever the student run has not reached yet (each model is built once: a process
+# that needs one being built waits for it), and the library's tests at low priority. No core waits
+# while there is training left to do. Then nbval on the other chapters beside the -W build, both on
+# trained models, and the browser check. Each prints its output when it ends.
+test: $(BIN)/.installed
+	@echo "the student edition's run, nbval on $(NBVAL_FIRST) and the library's tests, side by side"
+	$(MAKE) --no-print-directory -j3 --output-sync=target unit-student nbval-first unit-library
+	@echo "nbval on the other chapters and the -W build, side by side"
+	$(MAKE) --no-print-directory -j2 --output-sync=target nbval-rest html
 	$(MAKE) --no-print-directory browser
 
 clean:

@@ -68,8 +68,9 @@ unit-student: $(BIN)/.installed
 	$(BIN)/python -m pytest -q -p no:cacheprovider $(STUDENT_RUN)
 
 # At low priority (nice): beside the trainings of `make test` it takes the cores they leave idle.
+# Its tiny test builds stay out of a build log (LUNARLAB_BUILD_LOG, see .ci/run).
 unit-library: $(BIN)/.installed
-	nice -n 10 $(BIN)/python -m pytest -q tests --ignore=tests/test_browser.py --deselect $(STUDENT_RUN)
+	env -u LUNARLAB_BUILD_LOG nice -n 10 $(BIN)/python -m pytest -q tests --ignore=tests/test_browser.py --deselect $(STUDENT_RUN)
 
 # nbval on every chapter; nbval-first on NBVAL_FIRST, nbval-rest on the others (make test runs them apart).
 # A cell may wait for a model that another process is training, hence the long cell timeout.

@@ -92,9 +92,9 @@ browser: $(BIN)/.installed
 # In a fresh clone, first three processes side by side: the student edition's run (chapters 1-7, two
 # at a time), nbval on chapter 8, which needs every agent and so starts training the expert at once
 # and then builds whatever the student run has not reached yet (each model is built once: a process
-# that needs one being built waits for it), and the library's tests at low priority. No core waits
-# while there is training left to do. Then nbval on the other chapters beside the -W build, both on
-# trained models, and the browser check. Each prints its output when it ends.
+# that needs one being built waits for it), and the library's tests at low priority, in the core
+# the expert's training leaves (everything else needs the expert). Then nbval on the other chapters
+# beside the -W build, both on trained models, and the browser check. Each prints its output when it ends.
 test: $(BIN)/.installed
 	@echo "the student edition's run, nbval on $(NBVAL_FIRST) and the library's tests, side by side"
 	$(MAKE) --no-print-directory -j3 --output-sync=target unit-student nbval-first unit-library

@@ -206,8 +206,8 @@ def horizon_sweep(horizons, seeds, config: RoadConfig = RoadConfig()) -> dict:
 
 def load_horizon_sweep(horizons, seeds, config: RoadConfig = RoadConfig()) -> dict:
     """:func:`horizon_sweep` through the artifact cache (:mod:`lunarlab.artifacts`, which
-    brings torch in for its file format): it takes about a minute, and each build of
-    the book runs the chapter three times."""
+    brings torch in for its file format): it takes about a minute, and ``make test``
+    runs the chapter three times."""
     import lunarlab.road as this_module
     from .artifacts import cached
 

@@ -206,7 +206,15 @@ def test_build_log_records_each_build_and_its_nesting(tmp_path, monkeypatch):
     assert [r["artifact"].rsplit("-", 1)[0] for r in rows] == ["inner", "outer"]
     assert [r["depth"] for r in rows] == [1, 0]
     assert rows[0]["seconds"] >= 0.2 and rows[1]["seconds"] >= rows[0]["seconds"]
-    # the summary subtracts the nested build from the outer one's own time
+    # the summary subtracts the nested build from the outer one's own time, and prints both kinds
+    import importlib.util
+
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "build_log.py"
+    spec = importlib.util.spec_from_file_location("build_log", script)
+    build_log = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build_log)
+    inner_row, outer_row = build_log.own_times([dict(r) for r in rows])
+    assert inner_row["own_seconds"] == inner_row["seconds"]
+    assert abs(outer_row["own_seconds"] - (outer_row["seconds"] - inner_row["seconds"])) < 1e-9
     out = subprocess.run([sys.executable, str(script), str(log)], capture_output=True, text=True, check=True).stdout
     assert "2 builds" in out and "inner" in out and "outer" in out

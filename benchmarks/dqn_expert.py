@@ -38,8 +38,8 @@ ABLATIONS = {
     "1-step returns": {"n_step": 1},
     "vanilla DQN target": {"double": False},
     "time-limit cut is terminal": {"truncation_is_terminal": True},
-    "keep the last checkpoint": {"select_by": "last", "patience": None},
-    "no early stopping": {"patience": None},
+    "keep the last checkpoint": {"select_by": "last"},
+    "early stopping (patience 4)": {"patience": 4},
     "constant learning rate": {"lr_schedule": "constant"},
 }
 

@@ -26,12 +26,15 @@ Design choices (what each one buys is measured in ``benchmarks/``):
   whose gradient is the same for every error beyond 1, settles where the
   rare large targets' pull balances the many small ones (about 4). An expert
   that values rest that little fidgets on the ground until the time limit.
-* **Checkpoint selection on validation seeds** (never the evaluation seeds), and
-  **early stopping**: once ``patience`` validations in a row have not beaten the
-  best, training ends. The schedules (epsilon, learning rate) stay those of
-  ``total_steps``, so a run that stops early is the first part of the full run,
-  step for step, and keeps the same checkpoint whenever the full run's best came
-  before the stop.
+* **Checkpoint selection on validation seeds** (never the evaluation seeds), over
+  the whole budget. Early stopping (``patience``: end once that many validations
+  in a row have not beaten the best) is there but off: mid-training validations
+  swing by more than a hundred points between checkpoints while the agent still
+  improves. Read off five full runs (training seeds 0-4), a patience of 4
+  validations would have stopped three on a checkpoint 50 to 113 points below
+  the run's best, and a patience of 8 one of them. With it on, the schedules (epsilon, learning rate) stay those
+  of ``total_steps``, so a run that stops early is the first part of the full
+  run, step for step.
 """
 
 from __future__ import annotations
@@ -87,7 +90,7 @@ class DQNConfig:
     eval_every: int = 25_000            # env steps between validation runs
     eval_start: int = 300_000           # first validation run
     select_by: str = "mean_minus_std"   # how validation picks the checkpoint
-    patience: int | None = 4            # stop after this many validations in a row without a new best
+    patience: int | None = None         # stop after this many validations in a row without a new best (off)
     double: bool = True                 # False: vanilla DQN target (max over the target net)
     truncation_is_terminal: bool = False  # True: the classic bug (time-limit cuts end the sum)
 

@@ -124,7 +124,7 @@ def test_early_stopping_is_the_first_part_of_the_full_run():
 
 def test_patience_needs_a_score_to_wait_for():
     with pytest.raises(ValueError, match="patience"):
-        DQNConfig(select_by="last")
+        DQNConfig(select_by="last", patience=4)
     with pytest.raises(ValueError, match="patience"):
         DQNConfig(patience=0)
     DQNConfig(select_by="last", patience=None)

@@ -326,7 +326,7 @@ def sample_efficiency(expert: torch.nn.Module, demo_episodes: Sequence[int], rep
     demonstrations and adds ``dagger_iterations`` rounds of ``dagger_episodes``
     student episodes labelled by the expert. Every student is scored with the
     evaluation protocol. Every fit takes ``updates`` gradient steps (fewer than a
-    chapter's single students, so that the 30 trainings stay within minutes; they run on both
+    chapter's single students, so that a sweep's trainings stay within minutes; they run on both
     cores, :func:`lunarlab.workers.parallel_map`). Returns ``{"BC": array, "DAgger": array}`` of mean returns,
     shape (len(demo_episodes), len(repeats)), cached like any trained artifact."""
     import lunarlab.imitation as this_module

@@ -788,7 +788,7 @@ def planner_fingerprint(prior: nn.Module, value: nn.Module | None, config: MCTSC
 
 def course_agent(name: str, load: Callable, progress: bool = True) -> dict:
     """The registry's hook (``lunarlab.agents``): chapter 7's planner with the DAgger prior
-    (``mcts-dagger``, flown by search: 100 seeds in the nominal world, the first 20 in a
+    (``mcts-dagger``, flown by search: 100 seeds in the nominal world, the first 10 in a
     perturbed one) and the network MCTS self-play trained from the weak prior (``mcts-net``,
     flown greedily without search). ``load`` is the registry's loader."""
     from .artifacts import fingerprint
@@ -805,7 +805,7 @@ def course_agent(name: str, load: Callable, progress: bool = True) -> dict:
         return {"policy": None, "fingerprint": planner_fingerprint(prior, value, config),
                 "evaluate": lambda seeds, perturbation: fly(seeds, perturbation)[0],
                 "episodes": lambda seeds: fly(seeds)[1]["episodes"],
-                "max_seeds": {"nominal": 100, "perturbed": 20},
+                "max_seeds": {"nominal": 100, "perturbed": 10},
                 "cost": {"env_steps": info["states"], "expert_labels": 0, "simulated_steps": 0,
                          "minutes": info["seconds"] / 60, "upstream": ["dagger"]}}
     weak, weak_info = weak_prior(load("expert", progress).policy)

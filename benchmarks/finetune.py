@@ -22,11 +22,19 @@ starts as the expert, exactly:
 Every ``--every`` steps the greedy network flies the development seeds
 (``dev_seeds(100)``, the rows of ``benchmarks/selfplay.py``) under the six
 conditions of the robustness suite and under nominal physics. One row per
-checkpoint: failures (crashed + hovered) per condition and summed, the suite's
-paired difference to the expert with its bootstrap 95% CI, the nominal mean
-and failures. Then one row per input: the median failures over the second
-half's checkpoints (a single checkpoint's count swings a lot), the best
-checkpoint, and chapter 6's bar (at most half the expert's suite failures).
+checkpoint: failures (crashed + hovered) per condition and summed, and every
+test of chapter 6's bar (:func:`lunarlab.verdicts.robustness_bar`: the suite's
+paired difference to the start, chapter 5's DAgger student, and to the expert,
+with bootstrap 95% CIs; the failures; the nominal difference to the start and
+its failures), whether all of them hold, and chapter 6's gate against the
+start: the share of the gate's 240 paired flights (its seeds under each kind of
+training condition, :func:`lunarlab.gate.gate_flights`) that the checkpoint
+wins, the shares won and lost by more than a near tie, and whether that share
+reaches the gate's 55%. Then one row per input: the median failures over the
+second half's checkpoints (a single checkpoint's count swings a lot), the best
+checkpoint, and the checkpoints that meet the whole bar and that the gate
+would accept.
+
 A run of 1,000,000 steps took 9-14 minutes on one core of the course's
 2-core machine (two runs at a time), its ten evaluations included.
 
@@ -53,10 +61,12 @@ import lunarlab  # noqa: F401  (one torch thread)
 from lunarlab.dqn import DQNConfig, NStepWriter, ReplayBuffer, double_dqn_target, load_expert
 from lunarlab.envs import (MAX_STEPS, N_ACTIONS, OBS_DIM, ROBUSTNESS_SUITE, TRAIN_SEED_LIMIT, check_seeds_allowed,
                            check_training_seed, dev_seeds, eval_seeds_locked, make_env)
-from lunarlab.evaluate import compare, evaluate_suite, from_episodes
+from lunarlab import agents, gate
+from lunarlab.evaluate import evaluate, evaluate_suite, from_episodes
 from lunarlab.progress import progress_bar
 from lunarlab.rollout import Episode
-from lunarlab.selfplay import CONDITION_KINDS, draw_condition
+from lunarlab.selfplay import CONDITION_KINDS, GATE_SEEDS, SelfPlayConfig, draw_condition
+from lunarlab.verdicts import robustness_bar
 
 EXTRA_INPUTS = {"none": 0, "history": OBS_DIM + N_ACTIONS, "oracle": 2}
 
@@ -117,10 +127,14 @@ def widened(net: nn.Module, extra: int) -> nn.Module:
 # ------------------------------------------------------------------ flying it
 
 def fly(net: nn.Module, kind: str, seeds, perturbation=None) -> list[Episode]:
-    """Greedy episodes of ``net`` (fed :class:`Inputs` of ``kind``), all seeds in lockstep, like ``run_episodes``."""
+    """Greedy episodes of ``net`` (fed :class:`Inputs` of ``kind``), all seeds in lockstep, like
+    ``run_episodes``; ``perturbation`` is one condition for every seed, or a list of one per seed."""
     seeds = [int(s) for s in seeds]
     check_seeds_allowed(seeds)
-    envs = [make_env(perturbation) for _ in seeds]
+    conditions = list(perturbation) if isinstance(perturbation, (list, tuple)) else [perturbation] * len(seeds)
+    if len(conditions) != len(seeds):
+        raise ValueError(f"need one perturbation per seed: {len(seeds)} seeds, {len(conditions)} perturbations")
+    envs = [make_env(p) for p in conditions]
     inputs = [Inputs(kind) for _ in seeds]
     first = [env.reset(seed=s)[0] for env, s in zip(envs, seeds)]
     x = np.stack([inp.first(env, o) for inp, env, o in zip(inputs, envs, first)])
@@ -244,14 +258,39 @@ def fine_tune(expert: nn.Module, cfg: FineTune, checkpoint, progress: bool = Tru
 
 # ------------------------------------------------------------------ the rows
 
-def checkpoint_row(cfg: FineTune, step: int, net: nn.Module, expert_suite: dict, seeds, minutes: float) -> dict:
-    suite, nominal = scored(net, cfg.inputs, f"fine-tuned ({cfg.inputs})", seeds)
-    vs_expert = compare(suite, expert_suite)
+def references(episodes: int) -> dict:
+    """What every checkpoint is held against, on ``dev_seeds(episodes)``: the expert's suite, and
+    chapter 6's start (the DAgger student) over the suite, in nominal physics and on the gate's flights."""
+    expert, _ = load_expert(progress=False)
+    start = agents.load("dagger", progress=False).policy
+    seeds = dev_seeds(episodes)
+    return {"expert": expert, "seeds": seeds, "expert suite": evaluate_suite(expert, "expert", seeds),
+            "start suite": evaluate_suite(start, "DAgger", seeds), "start nominal": evaluate(start, "DAgger", seeds),
+            "start gate": {kind: r[0] for kind, r in gate.gate_returns(start, []).items()}}
+
+
+def gate_row(net: nn.Module, kind: str, start_gate: dict) -> dict:
+    """Chapter 6's gate for ``net`` against the start: its paired wins on the gate's seeds, once per
+    kind of training condition (240 pairs, :func:`lunarlab.gate.gate_flights`'s flights)."""
+    diff = np.concatenate([[sum(e.rewards.tolist(), 0.0) for e in
+                            fly(net, kind, GATE_SEEDS, gate.gate_conditions(k))] - start_gate[k]
+                           for k in CONDITION_KINDS])
+    shares = gate.win_shares(diff)
+    return {"gate: won": round(shares["won"], 3), f"won by > {gate.NEAR_TIE:g}": round(shares[f"won by > {gate.NEAR_TIE:g}"], 3),
+            f"lost by > {gate.NEAR_TIE:g}": round(shares[f"lost by > {gate.NEAR_TIE:g}"], 3),
+            "gate accepts": shares["won"] >= SelfPlayConfig.gate_share}
+
+
+def checkpoint_row(cfg: FineTune, step: int, net: nn.Module, refs: dict, minutes: float) -> dict:
+    """One checkpoint against chapter 6's bar (:func:`lunarlab.verdicts.robustness_bar`) and its gate."""
+    suite, nominal = scored(net, cfg.inputs, f"fine-tuned ({cfg.inputs})", refs["seeds"])
+    bar = robustness_bar(suite, nominal, refs["start suite"], refs["start nominal"], refs["expert suite"])
     return {"inputs": cfg.inputs, "seed": cfg.seed, "steps": step, "minutes": round(minutes, 2),
             "suite failures": sum(r.failures for r in suite.values()),
             "per condition": {c: r.failures for c, r in suite.items()},
-            "suite vs expert": round(vs_expert.mean, 1), "ci": [round(v, 1) for v in vs_expert.ci],
-            "nominal": round(nominal.mean, 1), "nominal failures": nominal.failures}
+            **{test: row["measured"] for test, row in bar.iterrows()},
+            "nominal": round(nominal.mean, 1), "bar met": bool(bar["met"].all()),
+            "bar rows met": int(bar["met"].sum()), **gate_row(net, cfg.inputs, refs["start gate"])}
 
 
 def summary_row(rows: list[dict], expert_failures: int) -> dict:
@@ -263,26 +302,28 @@ def summary_row(rows: list[dict], expert_failures: int) -> dict:
             "checkpoints": [r["steps"] for r in late],
             "best checkpoint": {"steps": best["steps"], "suite failures": best["suite failures"]},
             "expert suite failures": expert_failures, "bar (at most half the expert's)": expert_failures / 2,
-            "bar met (median)": median <= expert_failures / 2}
+            "failures met (median)": median <= expert_failures / 2,
+            "checkpoints meeting the whole bar": [r["steps"] for r in rows if r["bar met"]],
+            "checkpoints the gate accepts": [r["steps"] for r in rows if r["gate accepts"]]}
 
 
 def run(configs: list[FineTune], episodes: int = 100, progress: bool = True) -> list[dict]:
     """Every run of ``configs``, scored on ``dev_seeds(episodes)``; prints and returns the summary rows."""
-    expert, _ = load_expert(progress=False)
-    seeds = dev_seeds(episodes)
-    expert_suite = evaluate_suite(expert, "expert", seeds)
-    expert_failures = sum(r.failures for r in expert_suite.values())
-    print(json.dumps({"agent": "expert", "suite failures": expert_failures,
-                      "per condition": {c: r.failures for c, r in expert_suite.items()}}), flush=True)
+    refs = references(episodes)
+    expert_failures = sum(r.failures for r in refs["expert suite"].values())
+    for name in ("expert", "start"):
+        suite = refs[f"{name} suite"]
+        print(json.dumps({"agent": name, "suite failures": sum(r.failures for r in suite.values()),
+                          "per condition": {c: r.failures for c, r in suite.items()}}), flush=True)
     summaries = []
     for cfg in configs:
         rows, t0 = [], time.perf_counter()
 
         def checkpoint(step, net):
-            rows.append(checkpoint_row(cfg, step, net, expert_suite, seeds, (time.perf_counter() - t0) / 60))
+            rows.append(checkpoint_row(cfg, step, net, refs, (time.perf_counter() - t0) / 60))
             print(json.dumps(rows[-1]), flush=True)
 
-        fine_tune(expert, cfg, checkpoint, progress=progress)
+        fine_tune(refs["expert"], cfg, checkpoint, progress=progress)
         summaries.append(summary_row(rows, expert_failures))
         print(json.dumps(summaries[-1]), flush=True)
     return summaries

@@ -36,6 +36,7 @@ from lunarlab.dqn import load_expert
 from lunarlab.envs import dev_seeds, eval_seeds_locked
 from lunarlab.evaluate import compare, evaluate, evaluate_suite
 from lunarlab.selfplay import ABLATIONS, SelfPlayConfig, load_selfplays
+from lunarlab.verdicts import robustness_bar
 
 
 def bar_row(name: str, agent, refs: dict, seeds, history: dict, league: list) -> dict:
@@ -47,9 +48,9 @@ def bar_row(name: str, agent, refs: dict, seeds, history: dict, league: list) ->
     nominal_vs_start = compare(nominal, refs["start nominal"])
     fails = sum(r.failures for r in suite.values())
     expert_fails = sum(r.failures for r in refs["expert suite"].values())
-    suite_ok = (vs_start.mean >= 20 and vs_start.ci[0] > 0 and vs_expert.mean >= 20 and vs_expert.ci[0] > 0
-                and fails <= expert_fails / 2)
-    nominal_ok = nominal_vs_start.mean >= -3 and nominal.failures <= refs["start nominal"].failures + 1
+    met = robustness_bar(suite, nominal, refs["start suite"], refs["start nominal"], refs["expert suite"])["met"]
+    over_suite = met.index.str.startswith("suite")
+    suite_ok, nominal_ok = bool(met[over_suite].all()), bool(met[~over_suite].all())
     return {"agent": name, "suite vs start": round(vs_start.mean, 1),
             "ci": [round(x, 1) for x in vs_start.ci], "suite vs expert": round(vs_expert.mean, 1),
             "ci expert": [round(x, 1) for x in vs_expert.ci], "suite failures": fails,

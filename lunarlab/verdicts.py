@@ -164,3 +164,41 @@ def above(result, threshold: float, what: str = "mean") -> tuple[str, str]:
     lo, hi = result.ci()
     verdict = "holds" if lo > threshold else "not told apart" if hi >= threshold else "does not hold"
     return verdict, f"{result.name}: {what} {result.mean:.1f} (95% CI {lo:.1f} to {hi:.1f}) against {threshold:g}"
+
+
+def robustness_bar(suite, nominal, start_suite, start_nominal, expert_suite):
+    """Chapter 6's bar for an agent that refines a start, one row per test: what it requires,
+    what was measured, and whether it is met. ``suite``, ``start_suite`` and ``expert_suite``
+    are dicts condition -> EvalResult on the same seeds (as :func:`lunarlab.evaluate.evaluate_suite`
+    returns); ``nominal`` and ``start_nominal`` EvalResults under nominal physics.
+
+    Over the suite: at least 20 points of mean return above both the start and the expert,
+    each with the paired 95% CI above 0, and at most half the expert's failures (crashed or
+    hovered). Under nominal physics: a mean no lower than the start's minus 3, and at most
+    one failure more than the start's. The rows are named after the results' labels."""
+    import pandas as pd
+
+    from .evaluate import compare
+
+    def fails(s):
+        return sum(r.failures for r in s.values())
+
+    def name(s):
+        return next(iter(s.values())).name
+
+    rows = []
+    for ref in (start_suite, expert_suite):
+        c = compare(suite, ref)
+        rows.append({"test": f"suite: {c.a} - {c.b}", "required": ">= +20, CI above 0",
+                     "measured": f"{c.mean:+.1f} [{c.ci[0]:+.1f}, {c.ci[1]:+.1f}]",
+                     "met": bool(c.mean >= 20 and c.ci[0] > 0)})
+    allowed = fails(expert_suite) / 2
+    rows.append({"test": "suite failures", "required": f"<= {int(allowed)} (half the {name(expert_suite)}'s "
+                                                       f"{fails(expert_suite)})",
+                 "measured": str(fails(suite)), "met": bool(fails(suite) <= allowed)})
+    c = compare(nominal, start_nominal)
+    rows.append({"test": f"nominal: {c.a} - {c.b}", "required": ">= -3", "measured": f"{c.mean:+.1f}",
+                 "met": bool(c.mean >= -3)})
+    rows.append({"test": "nominal failures", "required": f"<= {start_nominal.failures + 1}",
+                 "measured": str(nominal.failures), "met": bool(nominal.failures <= start_nominal.failures + 1)})
+    return pd.DataFrame(rows).set_index("test")

@@ -162,10 +162,25 @@ def test_finetune_flies_like_run_episodes_and_trains_on_dev_seeds_only(reset_see
     assert [s for s, _ in nets] == [400, 800]
     first = nets[-1][1].body[0].weight
     assert first.shape == (128, 20) and first[:, 8:].abs().sum() > 0   # the new inputs are learned from
-    row = bench.summary_row([{"inputs": "history", "seed": 0, "steps": s, "suite failures": f}
+    row = bench.summary_row([{"inputs": "history", "seed": 0, "steps": s, "suite failures": f, "bar met": s == 200,
+                              "gate accepts": s >= 300}
                              for s, f in ((100, 60), (200, 40), (300, 50), (400, 70))], expert_failures=100)
     assert row["median suite failures, second half"] == 60 and row["best checkpoint"]["steps"] == 200
-    assert row["bar met (median)"] is False
+    assert row["failures met (median)"] is False
+    assert row["checkpoints meeting the whole bar"] == [200] and row["checkpoints the gate accepts"] == [300, 400]
+
+    # one condition per seed, as run_episodes takes them; the gate row of a net against itself
+    from lunarlab.rollout import run_episodes
+    conditions = [ROBUSTNESS_SUITE["push 3"], None, ROBUSTNESS_SUITE["gravity -7"]]
+    ours = bench.fly(expert, "none", seeds, conditions)
+    theirs = run_episodes(expert, seeds, conditions)
+    assert all(np.array_equal(a.actions, b.actions) and a.ret == b.ret for a, b in zip(ours, theirs))
+    with pytest.raises(ValueError, match="one perturbation per seed"):
+        bench.fly(expert, "none", seeds, conditions[:2])
+    from lunarlab import gate
+    start_gate = {kind: r[0] for kind, r in gate.gate_returns(expert, []).items()}
+    same = bench.gate_row(expert, "none", start_gate)
+    assert same["gate: won"] == 0 and same["gate accepts"] is False     # a tie everywhere is no win
     used = {s for s in reset_seeds if s is not None}
     assert used and not used & set(EVAL_SEEDS)
 

@@ -93,3 +93,37 @@ def test_agents_flown_on_fewer_seeds_are_compared_on_the_shared_ones():
     assert verdicts.beats(few, full, spread=True)[0] == "not told apart"
     with pytest.raises(ValueError, match="share no seed"):
         verdicts.on_common_seeds(few, dataclasses.replace(full, seeds=tuple(range(500, 600))))
+
+
+def test_robustness_bar_reads_each_test_from_the_evaluations():
+    from lunarlab.envs import ROBUSTNESS_SUITE, Perturbation
+    from lunarlab.evaluate import EvalResult
+
+    seeds = tuple(range(100_000, 100_040))
+
+    def result(name, returns, crashes=0, condition=None):
+        outcomes = ("crashed",) * crashes + ("landed",) * (len(seeds) - crashes)
+        return EvalResult(name=name, seeds=seeds, returns=np.asarray(returns, dtype=float), outcomes=outcomes,
+                          lengths=np.full(len(seeds), 300),
+                          perturbation=ROBUSTNESS_SUITE[condition] if condition else Perturbation())
+
+    rng = np.random.default_rng(0)
+    base = rng.normal(200, 30, size=(len(ROBUSTNESS_SUITE), len(seeds)))
+
+    def suite(name, shift, crashes):
+        return {c: result(name, base[i] + shift, crashes, c) for i, c in enumerate(ROBUSTNESS_SUITE)}
+
+    nominal = rng.normal(280, 10, size=len(seeds))
+    start, expert = suite("start", 0.0, 4), suite("expert", -10.0, 6)      # 36 expert failures: 18 allowed
+    good = verdicts.robustness_bar(suite("agent", 25.0, 3), result("agent", nominal - 1.0),
+                                   start, result("start", nominal), expert)
+    assert list(good.index) == ["suite: agent - start", "suite: agent - expert", "suite failures",
+                                "nominal: agent - start", "nominal failures"]
+    assert good["met"].all() and good.loc["suite failures", "measured"] == "18"
+    assert good.loc["suite failures", "required"] == "<= 18 (half the expert's 36)"
+
+    short = verdicts.robustness_bar(suite("agent", 15.0, 4), result("agent", nominal - 4.0, crashes=2),
+                                    start, result("start", nominal), expert)
+    # +15 against the start (+25 against the expert), 24 failures, 4 points and 2 failures lost in nominal physics
+    assert short["met"].tolist() == [False, True, False, False, False]
+    assert short.loc["suite: agent - start", "measured"] == "+15.0 [+15.0, +15.0]"

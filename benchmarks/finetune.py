@@ -288,7 +288,7 @@ def checkpoint_row(cfg: FineTune, step: int, net: nn.Module, refs: dict, minutes
     return {"inputs": cfg.inputs, "seed": cfg.seed, "steps": step, "minutes": round(minutes, 2),
             "suite failures": sum(r.failures for r in suite.values()),
             "per condition": {c: r.failures for c, r in suite.items()},
-            **{test: row["measured"] for test, row in bar.iterrows()},
+            **{f"bar: {test}": row["measured"] for test, row in bar.iterrows()},
             "nominal": round(nominal.mean, 1), "bar met": bool(bar["met"].all()),
             "bar rows met": int(bar["met"].sum()), **gate_row(net, cfg.inputs, refs["start gate"])}
 

@@ -276,8 +276,8 @@ def gate_row(net: nn.Module, kind: str, start_gate: dict) -> dict:
                             fly(net, kind, GATE_SEEDS, gate.gate_conditions(k))] - start_gate[k]
                            for k in CONDITION_KINDS])
     shares = gate.win_shares(diff)
-    return {"gate: won": round(shares["won"], 3), f"won by > {gate.NEAR_TIE:g}": round(shares[f"won by > {gate.NEAR_TIE:g}"], 3),
-            f"lost by > {gate.NEAR_TIE:g}": round(shares[f"lost by > {gate.NEAR_TIE:g}"], 3),
+    decided = (f"won by > {gate.NEAR_TIE:g}", f"lost by > {gate.NEAR_TIE:g}")
+    return {"gate: won": round(shares["won"], 3), **{k: round(shares[k], 3) for k in decided},
             "gate accepts": shares["won"] >= SelfPlayConfig.gate_share}
 
 

@@ -47,12 +47,14 @@ def test_paired_statistic_ci_of_a_spread_difference():
         verdicts.paired_statistic_ci(a, b[:10])
 
 
-def _result(name, returns, outcomes=None):
+def _result(name, returns, outcomes=None, perturbation=None):
+    from lunarlab.envs import Perturbation
     from lunarlab.evaluate import EvalResult
 
     returns = np.asarray(returns, dtype=float)
     return EvalResult(name=name, seeds=tuple(range(len(returns))), returns=returns,
-                      outcomes=tuple(outcomes or ["landed"] * len(returns)), lengths=np.full(len(returns), 200))
+                      outcomes=tuple(outcomes or ["landed"] * len(returns)), lengths=np.full(len(returns), 200),
+                      perturbation=Perturbation.from_any(perturbation))
 
 
 def test_verdicts_on_claims_need_a_ci_that_excludes_zero():
@@ -96,24 +98,19 @@ def test_agents_flown_on_fewer_seeds_are_compared_on_the_shared_ones():
 
 
 def test_robustness_bar_reads_each_test_from_the_evaluations():
-    from lunarlab.envs import ROBUSTNESS_SUITE, Perturbation
-    from lunarlab.evaluate import EvalResult
-
-    seeds = tuple(range(100_000, 100_040))
+    from lunarlab.envs import ROBUSTNESS_SUITE
 
     def result(name, returns, crashes=0, condition=None):
-        outcomes = ("crashed",) * crashes + ("landed",) * (len(seeds) - crashes)
-        return EvalResult(name=name, seeds=seeds, returns=np.asarray(returns, dtype=float), outcomes=outcomes,
-                          lengths=np.full(len(seeds), 300),
-                          perturbation=ROBUSTNESS_SUITE[condition] if condition else Perturbation())
+        outcomes = ["crashed"] * crashes + ["landed"] * (len(returns) - crashes)
+        return _result(name, returns, outcomes, ROBUSTNESS_SUITE.get(condition))
 
     rng = np.random.default_rng(0)
-    base = rng.normal(200, 30, size=(len(ROBUSTNESS_SUITE), len(seeds)))
+    base = rng.normal(200, 30, size=(len(ROBUSTNESS_SUITE), 40))
 
     def suite(name, shift, crashes):
         return {c: result(name, base[i] + shift, crashes, c) for i, c in enumerate(ROBUSTNESS_SUITE)}
 
-    nominal = rng.normal(280, 10, size=len(seeds))
+    nominal = rng.normal(280, 10, size=40)
     start, expert = suite("start", 0.0, 4), suite("expert", -10.0, 6)      # 36 expert failures: 18 allowed
     good = verdicts.robustness_bar(suite("agent", 25.0, 3), result("agent", nominal - 1.0),
                                    start, result("start", nominal), expert)

@@ -26,7 +26,8 @@ checkpoint: failures (crashed + hovered) per condition and summed, and every
 test of chapter 6's bar (:func:`lunarlab.verdicts.robustness_bar`: the suite's
 paired difference to the start, chapter 5's DAgger student, and to the expert,
 with bootstrap 95% CIs; the failures; the nominal difference to the start and
-its failures), whether all of them hold, and chapter 6's gate against the
+its failures), whether all of them hold, the share of the suite's paired
+flights won against the start, and chapter 6's gate against the
 start: the share of the gate's 240 paired flights (its seeds under each kind of
 training condition, :func:`lunarlab.gate.gate_flights`) that the checkpoint
 wins, the shares won and lost by more than a near tie, and whether that share
@@ -62,7 +63,7 @@ from lunarlab.dqn import DQNConfig, NStepWriter, ReplayBuffer, double_dqn_target
 from lunarlab.envs import (MAX_STEPS, N_ACTIONS, OBS_DIM, ROBUSTNESS_SUITE, TRAIN_SEED_LIMIT, check_seeds_allowed,
                            check_training_seed, dev_seeds, eval_seeds_locked, make_env)
 from lunarlab import agents, gate
-from lunarlab.evaluate import evaluate, evaluate_suite, from_episodes
+from lunarlab.evaluate import compare, evaluate, evaluate_suite, from_episodes
 from lunarlab.progress import progress_bar
 from lunarlab.rollout import Episode
 from lunarlab.selfplay import CONDITION_KINDS, GATE_SEEDS, SelfPlayConfig, draw_condition
@@ -289,6 +290,7 @@ def checkpoint_row(cfg: FineTune, step: int, net: nn.Module, refs: dict, minutes
             "suite failures": sum(r.failures for r in suite.values()),
             "per condition": {c: r.failures for c, r in suite.items()},
             **{f"bar: {test}": row["measured"] for test, row in bar.iterrows()},
+            "suite: won": round(gate.win_shares(compare(suite, refs["start suite"]).diff)["won"], 3),
             "nominal": round(nominal.mean, 1), "bar met": bool(bar["met"].all()),
             "bar rows met": int(bar["met"].sum()), **gate_row(net, cfg.inputs, refs["start gate"])}
 

@@ -183,7 +183,7 @@ def test_finetune_flies_like_run_episodes_and_trains_on_dev_seeds_only(reset_see
             "start suite": evaluate_suite(expert, "start", seeds), "start nominal": evaluate(expert, "start", seeds),
             "start gate": {kind: r[0] for kind, r in gate.gate_returns(expert, []).items()}}
     same = bench.checkpoint_row(bench.FineTune(), 0, expert, refs, 0.0)    # the start against itself
-    assert same["gate: won"] == 0 and same["gate accepts"] is False     # a tie everywhere is no win
+    assert same["gate: won"] == same["suite: won"] == 0 and same["gate accepts"] is False   # a tie is no win
     assert same["bar: suite: fine-tuned (none) - start"] == "+0.0 [+0.0, +0.0]" and same["bar met"] is False
     assert same["suite failures"] == sum(r.failures for r in refs["start suite"].values())
     assert bench.summary_row([same], 10)["median suite failures, second half"] == same["suite failures"]

@@ -141,9 +141,11 @@ def test_finetune_widened_network_starts_as_the_expert_and_inputs_say_what_they_
 def test_finetune_flies_like_run_episodes_and_trains_on_dev_seeds_only(reset_seeds):
     import numpy as np
     import torch
+    from lunarlab import gate
     from lunarlab.envs import ROBUSTNESS_SUITE
-    from lunarlab.evaluate import evaluate
+    from lunarlab.evaluate import evaluate, evaluate_suite
     from lunarlab.nets import PolicyNet
+    from lunarlab.rollout import run_episodes
 
     bench = load_benchmark("finetune")
     torch.manual_seed(1)
@@ -170,15 +172,12 @@ def test_finetune_flies_like_run_episodes_and_trains_on_dev_seeds_only(reset_see
     assert row["checkpoints meeting the whole bar"] == [200] and row["checkpoints the gate accepts"] == [300, 400]
 
     # one condition per seed, as run_episodes takes them; the gate row of a net against itself
-    from lunarlab.rollout import run_episodes
     conditions = [ROBUSTNESS_SUITE["push 3"], None, ROBUSTNESS_SUITE["gravity -7"]]
     ours = bench.fly(expert, "none", seeds, conditions)
     theirs = run_episodes(expert, seeds, conditions)
     assert all(np.array_equal(a.actions, b.actions) and a.ret == b.ret for a, b in zip(ours, theirs))
     with pytest.raises(ValueError, match="one perturbation per seed"):
         bench.fly(expert, "none", seeds, conditions[:2])
-    from lunarlab import gate
-    from lunarlab.evaluate import evaluate_suite
     refs = {"seeds": seeds, "expert suite": evaluate_suite(expert, "expert", seeds),
             "start suite": evaluate_suite(expert, "start", seeds), "start nominal": evaluate(expert, "start", seeds),
             "start gate": {kind: r[0] for kind, r in gate.gate_returns(expert, []).items()}}

@@ -22,22 +22,26 @@ starts as the expert, exactly:
 Every ``--every`` steps the greedy network flies the development seeds
 (``dev_seeds(100)``, the rows of ``benchmarks/selfplay.py``) under the six
 conditions of the robustness suite and under nominal physics. One row per
-checkpoint: failures (crashed + hovered) per condition and summed, and every
-test of chapter 6's bar (:func:`lunarlab.verdicts.robustness_bar`: the suite's
-paired difference to the start, chapter 5's DAgger student, and to the expert,
-with bootstrap 95% CIs; the failures; the nominal difference to the start and
-its failures), whether all of them hold, the share of the suite's paired
-flights won against the start, and chapter 6's gate against the
-start: the share of the gate's 240 paired flights (its seeds under each kind of
-training condition, :func:`lunarlab.gate.gate_flights`) that the checkpoint
-wins, the shares won and lost by more than a near tie, and whether that share
-reaches the gate's 55%. Then one row per input: the median failures over the
-second half's checkpoints (a single checkpoint's count swings a lot), the best
-checkpoint, and the checkpoints that meet the whole bar and that the gate
-would accept.
+checkpoint:
 
-A run of 1,000,000 steps took 9-14 minutes on one core of the course's
-2-core machine (two runs at a time), its ten evaluations included.
+* failures (crashed + hovered) per condition and summed;
+* every test of chapter 6's bar (:func:`lunarlab.verdicts.robustness_bar`:
+  the suite's paired difference to the start, chapter 5's DAgger student, and
+  to the expert, with bootstrap 95% CIs; the failures; the nominal difference
+  to the start and its failures), and whether all of them hold;
+* the share of the suite's paired flights it wins against the start;
+* chapter 6's gate against the start: the share of the gate's 240 paired
+  flights (its seeds under each kind of training condition, as
+  :func:`lunarlab.gate.gate_flights` flies them) that it wins, the shares won
+  and lost by more than a near tie, and whether it reaches the gate's 55%.
+
+Then one row per input: the median failures over the second half's
+checkpoints (a single checkpoint's count swings a lot), the best checkpoint,
+and the checkpoints that meet the whole bar and that the gate would accept.
+
+On one core of the course's 2-core machine (two runs at a time) a run of
+400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one
+of 1,000,000 took 9-14, before the rows held the gate's flights.
 
 The network's inputs hold a little history, which the course's agents (a
 function of one observation) cannot take; so :func:`fly` is
@@ -59,10 +63,10 @@ import torch
 from torch import nn
 
 import lunarlab  # noqa: F401  (one torch thread)
+from lunarlab import agents, gate
 from lunarlab.dqn import DQNConfig, NStepWriter, ReplayBuffer, double_dqn_target, load_expert
 from lunarlab.envs import (MAX_STEPS, N_ACTIONS, OBS_DIM, ROBUSTNESS_SUITE, TRAIN_SEED_LIMIT, check_seeds_allowed,
                            check_training_seed, dev_seeds, eval_seeds_locked, make_env)
-from lunarlab import agents, gate
 from lunarlab.evaluate import compare, evaluate, evaluate_suite, from_episodes
 from lunarlab.progress import progress_bar
 from lunarlab.rollout import Episode

@@ -32,6 +32,7 @@ from __future__ import annotations
 import ast
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import importlib.abc
 import importlib.machinery
@@ -93,12 +94,12 @@ def install_source_hook(package: str) -> None:
         sys.meta_path.insert(0, _RecordingFinder(package))
 
 
-def _imports(name: str) -> set[str]:
-    """The modules ``name``'s recorded source imports, anywhere in the file, that are recorded too."""
-    tree = ast.parse(_SOURCES[name])
-    package = name if _PATHS[name].endswith("__init__.py") else name.rpartition(".")[0]
+@functools.lru_cache(maxsize=None)
+def _imported_names(source: str, package: str) -> frozenset[str]:
+    """Every module name ``source`` imports, anywhere in the file (``package``: where it lives).
+    Parsing is most of what a cache lookup costs, so each source is parsed once."""
     found = set()
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(source)):
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -112,7 +113,13 @@ def _imports(name: str) -> set[str]:
     for candidate in list(found):  # `import a.b.c` also imports a and a.b
         parts = candidate.split(".")
         found.update(".".join(parts[:i]) for i in range(1, len(parts)))
-    return {m for m in found if m in _SOURCES and m != name}
+    return frozenset(found)
+
+
+def _imports(name: str) -> set[str]:
+    """The modules ``name``'s recorded source imports, anywhere in the file, that are recorded too."""
+    package = name if _PATHS[name].endswith("__init__.py") else name.rpartition(".")[0]
+    return {m for m in _imported_names(_SOURCES[name], package) if m in _SOURCES and m != name}
 
 
 def dependencies(modules: Iterable[str]) -> list[str]:

@@ -108,6 +108,16 @@ def test_key_covers_evaluate_which_dqn_imports(monkeypatch):
     assert _dqn_key() != before
 
 
+def test_key_follows_an_import_added_to_a_source(monkeypatch):
+    """Each source's imports are parsed once and remembered; a changed source is parsed again."""
+    import lunarlab.nets as nets
+
+    assert "lunarlab.rollout" not in artifacts.key_modules([nets])
+    monkeypatch.setitem(artifacts._SOURCES, "lunarlab.nets",
+                        artifacts._SOURCES["lunarlab.nets"] + "\nfrom .rollout import Episode\n")
+    assert "lunarlab.rollout" in artifacts.key_modules([nets])
+
+
 def test_key_covers_package_versions(monkeypatch):
     before = _dqn_key()
     real = artifacts.package_versions()

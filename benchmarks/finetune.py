@@ -39,6 +39,12 @@ Then one row per input: the median failures over the second half's
 checkpoints (a single checkpoint's count swings a lot), the best checkpoint,
 and the checkpoints that meet the whole bar and that the gate would accept.
 
+``--crash-cost C`` makes a crash cost ``C`` more points in training (the bar
+counts failures, a return only pays -100 for one). With ``C = 100``
+(observation only, seeds 0 and 1, 400,000 steps) the 8 checkpoints had 86 to
+120 suite failures, against 75 to 98 at the same checkpoints without it: no
+help.
+
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one
 of 1,000,000 took 9-14, before the rows held the gate's flights.
@@ -187,6 +193,7 @@ class FineTune:
     every: int = 100_000          # env steps between checkpoints
     lr: float = 1e-4
     epsilon: float = 0.05
+    crash_cost: float = 0.0       # extra points lost in training when a flight crashes (the env's own -100 stays)
     n_envs: int = DQNConfig.n_envs
     n_step: int = DQNConfig.n_step
     gamma: float = DQNConfig.gamma
@@ -202,6 +209,8 @@ class FineTune:
         if self.inputs not in EXTRA_INPUTS:
             raise ValueError(f"FineTune.inputs={self.inputs!r}: one of {list(EXTRA_INPUTS)}")
         check_training_seed(self.seed)
+        if not (math.isfinite(self.crash_cost) and self.crash_cost >= 0):
+            raise ValueError(f"FineTune.crash_cost={self.crash_cost!r}: a cost, finite and >= 0")
         if not 0 < self.every <= self.steps or self.steps % self.every or self.every % self.n_envs:
             raise ValueError(f"FineTune: steps ({self.steps}) must be a multiple of every ({self.every}), "
                              f"and every a positive multiple of the {self.n_envs} environments stepped together")
@@ -235,7 +244,8 @@ def fine_tune(expert: nn.Module, cfg: FineTune, checkpoint, progress: bool = Tru
         for i in range(cfg.n_envs):
             o, r, term, trunc, _ = envs[i].step(int(actions[i]))
             x_next = inputs[i].next(envs[i], o, int(actions[i]))
-            writers[i].step(x[i].copy(), int(actions[i]), float(r), x_next, term, trunc)
+            crashed = term and r <= -100
+            writers[i].step(x[i].copy(), int(actions[i]), float(r) - cfg.crash_cost * crashed, x_next, term, trunc)
             if term or trunc:
                 envs[i].close()
                 x_next = new_episode(i)
@@ -290,7 +300,8 @@ def checkpoint_row(cfg: FineTune, step: int, net: nn.Module, refs: dict, minutes
     """One checkpoint against chapter 6's bar (:func:`lunarlab.verdicts.robustness_bar`) and its gate."""
     suite, nominal = scored(net, cfg.inputs, f"fine-tuned ({cfg.inputs})", refs["seeds"])
     bar = robustness_bar(suite, nominal, refs["start suite"], refs["start nominal"], refs["expert suite"])
-    return {"inputs": cfg.inputs, "seed": cfg.seed, "steps": step, "minutes": round(minutes, 2),
+    return {"inputs": cfg.inputs, "seed": cfg.seed, "crash cost": cfg.crash_cost, "steps": step,
+            "minutes": round(minutes, 2),
             "suite failures": sum(r.failures for r in suite.values()),
             "per condition": {c: r.failures for c, r in suite.items()},
             **{f"bar: {test}": row["measured"] for test, row in bar.iterrows()},
@@ -341,11 +352,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="the fine-tuning's training seed")
     parser.add_argument("--steps", type=int, default=1_000_000, help="env steps per run (all envs together)")
     parser.add_argument("--every", type=int, default=100_000, help="env steps between checkpoints")
+    parser.add_argument("--crash-cost", type=float, default=0.0,
+                        help="extra points a crash costs in training (the bar counts crashes; the return only -100)")
     parser.add_argument("--episodes", type=int, default=100, help="development seeds per condition")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args()
     try:
-        configs = [FineTune(inputs=kind, seed=args.seed, steps=args.steps, every=args.every) for kind in args.inputs]
+        configs = [FineTune(inputs=kind, seed=args.seed, steps=args.steps, every=args.every,
+                            crash_cost=args.crash_cost) for kind in args.inputs]
     except ValueError as e:
         parser.error(str(e))
     with eval_seeds_locked():

@@ -133,7 +133,8 @@ def test_finetune_widened_network_starts_as_the_expert_and_inputs_say_what_they_
     assert not bench.Inputs("oracle").first(calm, calm.reset(seed=DEV_SEEDS[0])[0])[8:].any()
     with pytest.raises(ValueError, match="unknown inputs"):
         bench.Inputs("future")
-    for bad in ({"inputs": "future"}, {"steps": 1000, "every": 300}, {"every": 0}):
+    for bad in ({"inputs": "future"}, {"steps": 1000, "every": 300}, {"every": 0}, {"crash_cost": -1.0},
+                {"crash_cost": float("nan")}):
         with pytest.raises(ValueError):
             bench.FineTune(**bad)
 
@@ -188,6 +189,27 @@ def test_finetune_flies_like_run_episodes_and_trains_on_dev_seeds_only(reset_see
     assert bench.summary_row([same], 10)["median suite failures, second half"] == same["suite failures"]
     used = {s for s in reset_seeds if s is not None}
     assert used and not used & set(EVAL_SEEDS)
+
+
+def test_finetune_crash_cost_is_paid_on_crashes_only(reset_seeds, monkeypatch):
+    import torch
+    from lunarlab.nets import PolicyNet
+
+    bench = load_benchmark("finetune")
+    stored = []
+
+    class Recording(bench.NStepWriter):
+        def step(self, obs, action, reward, next_obs, terminated, truncated):
+            stored.append((reward, terminated))
+            super().step(obs, action, reward, next_obs, terminated, truncated)
+
+    monkeypatch.setattr(bench, "NStepWriter", Recording)
+    torch.manual_seed(0)
+    cfg = bench.FineTune(steps=800, every=800, learning_starts=800, crash_cost=50.0)
+    bench.fine_tune(PolicyNet().eval(), cfg, lambda step, net: None, progress=False)
+    ends = [r for r, term in stored if term]
+    assert ends and all(r == -150.0 or r == 100.0 for r in ends) and -150.0 in ends   # untrained: it crashes
+    assert all(r > -100 for r, term in stored if not term)                             # flight steps unchanged
 
 
 def test_mcts_benchmark_recipe_changes_one_setting_and_refuses_bad_ones():

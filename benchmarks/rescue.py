@@ -13,6 +13,13 @@ probabilities (the first round uniform, plus the expert's own opening), keeps
 the best tenth by return and moves the probabilities toward them. A flight is
 saved when one sequence lands. Prints one JSON line per condition and one for
 the suite: lost flights, saved by one window, saved by the search, neither.
+
+Run with its defaults on 20 December (11.4 minutes on one core for the
+search): of the expert's 135 lost flights, one window saved 82 and the search
+7 of the other 53 (3 in wind 15, 1 pushed by 2, 3 pushed by 3). The 46 that
+neither saved were all pushed (15 by 2, 31 by 3) and lost at a median of 47.5
+steps, under a second after the shove. Every loss in wind or changed gravity
+was saved by one or the other.
 """
 
 from __future__ import annotations

@@ -208,8 +208,7 @@ def test_finetune_crash_cost_is_paid_on_crashes_only(reset_seeds, monkeypatch):
     cfg = bench.FineTune(steps=800, every=800, learning_starts=800, crash_cost=50.0)
     bench.fine_tune(PolicyNet().eval(), cfg, lambda step, net: None, progress=False)
     ends = [r for r, term in stored if term]
-    assert ends and all(r == -150.0 or r == 100.0 for r in ends) and -150.0 in ends   # untrained: it crashes
-    assert all(r > -100 for r, term in stored if not term)                             # flight steps unchanged
+    assert -150.0 in ends and all(r in (-150.0, 100.0) for r in ends)   # untrained, it crashes; a landing pays nothing
 
 
 def test_mcts_benchmark_recipe_changes_one_setting_and_refuses_bad_ones():

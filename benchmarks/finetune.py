@@ -45,6 +45,12 @@ counts failures, a return only pays -100 for one). With ``C = 100``
 120 suite failures, against 75 to 98 at the same checkpoints without it: no
 help.
 
+``--average R`` checkpoints a moving average of the online network's weights
+instead of the network itself (each gradient step moves it a share ``R`` of
+the way; ``R = 1e-4`` averages over about 10,000 gradient steps, 40,000 env
+steps). Training itself is unchanged, so the two are paired checkpoint by
+checkpoint.
+
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one
 of 1,000,000 took 9-14, before the rows held the gate's flights.
@@ -194,6 +200,7 @@ class FineTune:
     lr: float = 1e-4
     epsilon: float = 0.05
     crash_cost: float = 0.0       # extra points lost in training when a flight crashes (the env's own -100 stays)
+    average: float = 0.0          # > 0: checkpoints are an average of the online net's weights (EMA, this rate a step)
     n_envs: int = DQNConfig.n_envs
     n_step: int = DQNConfig.n_step
     gamma: float = DQNConfig.gamma
@@ -211,17 +218,21 @@ class FineTune:
         check_training_seed(self.seed)
         if not (math.isfinite(self.crash_cost) and self.crash_cost >= 0):
             raise ValueError(f"FineTune.crash_cost={self.crash_cost!r}: a cost, finite and >= 0")
+        if not 0 <= self.average < 1:
+            raise ValueError(f"FineTune.average={self.average!r}: an EMA rate in [0, 1) (0: no average)")
         if not 0 < self.every <= self.steps or self.steps % self.every or self.every % self.n_envs:
             raise ValueError(f"FineTune: steps ({self.steps}) must be a multiple of every ({self.every}), "
                              f"and every a positive multiple of the {self.n_envs} environments stepped together")
 
 
 def fine_tune(expert: nn.Module, cfg: FineTune, checkpoint, progress: bool = True) -> None:
-    """Train; call ``checkpoint(step, greedy copy of the network)`` every ``cfg.every`` env steps."""
+    """Train; call ``checkpoint(step, greedy copy of the network)`` every ``cfg.every`` env steps
+    (with ``cfg.average``, of the moving average of its weights)."""
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
     q = widened(expert, EXTRA_INPUTS[cfg.inputs]).train()
     target = copy.deepcopy(q).eval()
+    flown = copy.deepcopy(q).eval() if cfg.average else q   # what the checkpoints are
     opt = torch.optim.Adam(q.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
     buffer = ReplayBuffer(cfg.buffer_size, rng)
     width = OBS_DIM + EXTRA_INPUTS[cfg.inputs]   # the buffer stores network inputs, not observations
@@ -266,8 +277,10 @@ def fine_tune(expert: nn.Module, cfg: FineTune, checkpoint, progress: bool = Tru
                 opt.step()
                 with torch.no_grad():
                     torch._foreach_lerp_(list(target.parameters()), list(q.parameters()), cfg.tau)
+                    if cfg.average:
+                        torch._foreach_lerp_(list(flown.parameters()), list(q.parameters()), cfg.average)
         if step % cfg.every == 0:
-            checkpoint(step, copy.deepcopy(q).eval())
+            checkpoint(step, copy.deepcopy(flown).eval())
     bar.close()
 
 
@@ -300,7 +313,7 @@ def checkpoint_row(cfg: FineTune, step: int, net: nn.Module, refs: dict, minutes
     """One checkpoint against chapter 6's bar (:func:`lunarlab.verdicts.robustness_bar`) and its gate."""
     suite, nominal = scored(net, cfg.inputs, f"fine-tuned ({cfg.inputs})", refs["seeds"])
     bar = robustness_bar(suite, nominal, refs["start suite"], refs["start nominal"], refs["expert suite"])
-    return {"inputs": cfg.inputs, "seed": cfg.seed, "crash cost": cfg.crash_cost, "steps": step,
+    return {"inputs": cfg.inputs, "seed": cfg.seed, "crash cost": cfg.crash_cost, "average": cfg.average, "steps": step,
             "minutes": round(minutes, 2),
             "suite failures": sum(r.failures for r in suite.values()),
             "per condition": {c: r.failures for c, r in suite.items()},
@@ -354,12 +367,14 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=100_000, help="env steps between checkpoints")
     parser.add_argument("--crash-cost", type=float, default=0.0,
                         help="extra points a crash costs in training (the bar counts crashes; the return only -100)")
+    parser.add_argument("--average", type=float, default=0.0,
+                        help="checkpoint a moving average of the weights, at this rate per gradient step (0: none)")
     parser.add_argument("--episodes", type=int, default=100, help="development seeds per condition")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args()
     try:
         configs = [FineTune(inputs=kind, seed=args.seed, steps=args.steps, every=args.every,
-                            crash_cost=args.crash_cost) for kind in args.inputs]
+                            crash_cost=args.crash_cost, average=args.average) for kind in args.inputs]
     except ValueError as e:
         parser.error(str(e))
     with eval_seeds_locked():

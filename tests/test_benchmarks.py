@@ -134,7 +134,7 @@ def test_finetune_widened_network_starts_as_the_expert_and_inputs_say_what_they_
     with pytest.raises(ValueError, match="unknown inputs"):
         bench.Inputs("future")
     for bad in ({"inputs": "future"}, {"steps": 1000, "every": 300}, {"every": 0}, {"crash_cost": -1.0},
-                {"crash_cost": float("nan")}):
+                {"crash_cost": float("nan")}, {"average": 1.0}, {"average": -0.1}):
         with pytest.raises(ValueError):
             bench.FineTune(**bad)
 
@@ -209,6 +209,23 @@ def test_finetune_crash_cost_is_paid_on_crashes_only(reset_seeds, monkeypatch):
     bench.fine_tune(PolicyNet().eval(), cfg, lambda step, net: None, progress=False)
     ends = [r for r, term in stored if term]
     assert -150.0 in ends and all(r in (-150.0, 100.0) for r in ends)   # untrained, it crashes; a landing pays nothing
+
+
+def test_finetune_average_checkpoints_the_moving_average_not_the_network(reset_seeds):
+    import torch
+    from lunarlab.nets import PolicyNet
+
+    bench = load_benchmark("finetune")
+    torch.manual_seed(0)
+    start = PolicyNet().eval()
+    small = dict(steps=800, every=800, learning_starts=400, buffer_size=1_000, batch_size=32)
+    nets = {}
+    for average in (0.0, 1e-9):        # 1e-9: the average has barely moved from the start
+        bench.fine_tune(start, bench.FineTune(**small, average=average),
+                        lambda step, net: nets.update({average: net}), progress=False)
+    moved = [(a - b).abs().max().item() for a, b in zip(nets[0.0].parameters(), start.parameters())]
+    averaged = [(a - b).abs().max().item() for a, b in zip(nets[1e-9].parameters(), start.parameters())]
+    assert max(moved) > 1e-3 and max(averaged) < 1e-6
 
 
 def test_mcts_benchmark_recipe_changes_one_setting_and_refuses_bad_ones():

@@ -53,9 +53,10 @@ checkpoint. At ``R = 1e-4`` (observation only, seeds 0 and 1, 800,000 steps,
 16-17 minutes a run) the average had fewer suite failures than the network at
 7 of the first 8 checkpoints and as many at the eighth (82.5 against 87.6 on
 average over 400,000 steps), and the gate accepted 8 of its 16 checkpoints
-(the network's: none of 8). Three of them (seed 1 at 400k, 500k and 800k)
-met every test of the bar but the failures, which were 72 to 105: after
-400,000 steps both runs lost more flights again, under gravity -11.5 too.
+(the network's, over 400,000 steps: none of 8). Three of them (seed 1 at
+400k, 500k and 800k) met every test of the bar but the failures (83, 74, 83;
+72 to 105 over the 16). After 400,000 steps both runs lost more flights
+again, under gravity -11.5 too.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -3,8 +3,10 @@
 ``cached(name, config, build)`` returns what ``build(config)`` returns, trained
 once and loaded from disk afterwards. The cache key is the config together
 with the source code of the modules that produce the artifact and of every
-``lunarlab`` module those import, directly or not (``evaluate`` included: it
-chooses checkpoints), and the versions of torch, gymnasium, numpy and Box2D.
+``lunarlab`` module those import, directly or not, anywhere in their source
+(``evaluate`` included: it chooses checkpoints; a module imported inside a
+function is imported when the key is made, so the key does not depend on what
+the process ran before), and the versions of torch, gymnasium, numpy and Box2D.
 So a changed algorithm, evaluation or package never serves a stale model.
 
 The source in the key is the source that *ran*: importing ``lunarlab``
@@ -116,10 +118,32 @@ def _imported_names(source: str, package: str) -> frozenset[str]:
     return frozenset(found)
 
 
+_TRIED: set[str] = set()   # names _import_recorded has imported, or found not to be modules
+
+
+def _import_recorded(name: str) -> None:
+    """Import ``name`` if it is a module of a package whose sources are recorded, so that its
+    source is recorded too: a module imported inside a function is then in the key before that
+    function first runs, and a key never depends on what the process happened to import before."""
+    packages = [f.package for f in sys.meta_path if isinstance(f, _RecordingFinder)]
+    if name in _TRIED or not any(name.startswith(p + ".") for p in packages):
+        return
+    _TRIED.add(name)
+    try:
+        importlib.import_module(name)
+    except ModuleNotFoundError as e:
+        if e.name != name:   # the module exists but needs one that does not: say so
+            raise
+        # else ``name`` is something a module defines (``from .rollout import Episode``)
+
+
 def _imports(name: str) -> set[str]:
-    """The modules ``name``'s recorded source imports, anywhere in the file, that are recorded too."""
+    """The modules ``name``'s recorded source imports, anywhere in the file (imported now if not yet)."""
     package = name if _PATHS[name].endswith("__init__.py") else name.rpartition(".")[0]
-    return {m for m in _imported_names(_SOURCES[name], package) if m in _SOURCES and m != name}
+    names = _imported_names(_SOURCES[name], package)
+    for m in names - _SOURCES.keys():
+        _import_recorded(m)
+    return {m for m in names if m in _SOURCES and m != name}
 
 
 def dependencies(modules: Iterable[str]) -> list[str]:

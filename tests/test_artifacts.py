@@ -126,34 +126,66 @@ def test_key_covers_package_versions(monkeypatch):
     assert _dqn_key() != before
 
 
-def test_key_is_that_of_the_code_that_ran(tmp_path, monkeypatch):
-    """A module edited after import: the running kernel keeps the old code's key (and
-    warns), and only a fresh import of the edited file gets the new one."""
-    import importlib
+@pytest.fixture
+def fake_package(tmp_path, monkeypatch):
+    """An importable package ``fakepkg`` in a temporary folder, its sources recorded; removed afterwards."""
     import sys
 
     pkg = tmp_path / "fakepkg"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
-    (pkg / "helper.py").write_text("SCALE = 1\n")
-    (pkg / "algo.py").write_text("from .helper import SCALE\n\ndef build(cfg):\n    return {'x': SCALE}\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     artifacts.install_source_hook("fakepkg")
-    try:
-        algo = importlib.import_module("fakepkg.algo")
-        assert artifacts.key_modules([algo]) == ["fakepkg.algo", "fakepkg.helper"]
-        old = artifacts.cache_key("thing", Cfg(), [algo])
-        (pkg / "helper.py").write_text("SCALE = 2\n")  # edited after import
-        assert artifacts.cache_key("thing", Cfg(), [algo]) == old
-        with pytest.warns(RuntimeWarning, match="fakepkg.helper was edited after it was imported"):
-            artifacts.cached("thing", Cfg(), algo.build, code=[algo])
-        importlib.reload(sys.modules["fakepkg.helper"])  # what a restarted kernel would run
-        assert artifacts.cache_key("thing", Cfg(), [algo]) != old
-    finally:
-        sys.meta_path[:] = [f for f in sys.meta_path
-                            if not (isinstance(f, artifacts._RecordingFinder) and f.package == "fakepkg")]
-        for name in [m for m in sys.modules if m == "fakepkg" or m.startswith("fakepkg.")]:
-            del sys.modules[name]
+    yield pkg
+    sys.meta_path[:] = [f for f in sys.meta_path
+                        if not (isinstance(f, artifacts._RecordingFinder) and f.package == "fakepkg")]
+    for name in [m for m in sys.modules if m == "fakepkg" or m.startswith("fakepkg.")]:
+        del sys.modules[name]
+    artifacts._TRIED.difference_update({m for m in artifacts._TRIED if m.startswith("fakepkg.")})
+
+
+def test_key_is_that_of_the_code_that_ran(fake_package):
+    """A module edited after import: the running kernel keeps the old code's key (and
+    warns), and only a fresh import of the edited file gets the new one."""
+    import importlib
+    import sys
+
+    (fake_package / "helper.py").write_text("SCALE = 1\n")
+    (fake_package / "algo.py").write_text("from .helper import SCALE\n\ndef build(cfg):\n    return {'x': SCALE}\n")
+    algo = importlib.import_module("fakepkg.algo")
+    assert artifacts.key_modules([algo]) == ["fakepkg.algo", "fakepkg.helper"]
+    old = artifacts.cache_key("thing", Cfg(), [algo])
+    (fake_package / "helper.py").write_text("SCALE = 2\n")  # edited after import
+    assert artifacts.cache_key("thing", Cfg(), [algo]) == old
+    with pytest.warns(RuntimeWarning, match="fakepkg.helper was edited after it was imported"):
+        artifacts.cached("thing", Cfg(), algo.build, code=[algo])
+    importlib.reload(sys.modules["fakepkg.helper"])  # what a restarted kernel would run
+    assert artifacts.cache_key("thing", Cfg(), [algo]) != old
+
+
+def test_key_covers_a_module_imported_inside_a_function_before_it_runs(fake_package):
+    """The key is the same whether or not the process has imported the lazily imported module yet."""
+    import importlib
+    import sys
+
+    (fake_package / "late.py").write_text("SCALE = 3\n")
+    (fake_package / "algo.py").write_text("def build(cfg):\n    from .late import SCALE\n    return {'x': SCALE}\n")
+    algo = importlib.import_module("fakepkg.algo")
+    assert "fakepkg.late" not in sys.modules
+    before = artifacts.cache_key("thing", Cfg(), [algo])
+    assert "fakepkg.late" in artifacts.key_modules([algo])
+    algo.build(Cfg())
+    assert artifacts.cache_key("thing", Cfg(), [algo]) == before
+
+
+def test_key_says_when_a_module_it_covers_cannot_be_imported(fake_package):
+    import importlib
+
+    (fake_package / "broken.py").write_text("import a_package_nobody_installed\n")
+    (fake_package / "algo.py").write_text("def build(cfg):\n    from . import broken\n")
+    algo = importlib.import_module("fakepkg.algo")
+    with pytest.raises(ModuleNotFoundError, match="a_package_nobody_installed"):
+        artifacts.key_modules([algo])
 
 
 def slow_build_that_logs(log):

@@ -58,6 +58,18 @@ average over 400,000 steps), and the gate accepted 8 of its 16 checkpoints
 72 to 105 over the 16). After 400,000 steps both runs lost more flights
 again, under gravity -11.5 too.
 
+``--decay`` takes the step size linearly from ``lr`` to 0 over the run, so the
+learner stops drifting where the plain runs did. With ``--average 1e-4
+--decay`` (observation only, 400,000 steps, 5.0-5.1 minutes a run on 20
+December) the last checkpoints of training seeds 0 to 3 lost 89, 66, 78 and
+134 suite flights (83-89, 66-77, 78-104 and 134-144 over their 4
+checkpoints). Seed 1's last one met every test of the bar (suite +22.2
+against the start, +53.4 against the expert, nominal +0.1, 66 failures
+against at most 67) and the gate refused it (0.296 of the gate's flights
+won); seed 3's lost more flights than the expert. Against the average alone
+at 400,000 steps (73 and 83 for seeds 0 and 1) that is no help, and the
+training seed moves the count more than any recipe here did.
+
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one
 of 1,000,000 took 9-14, before the rows held the gate's flights.
@@ -208,6 +220,7 @@ class FineTune:
     epsilon: float = 0.05
     crash_cost: float = 0.0       # extra points lost in training when a flight crashes (the env's own -100 stays)
     average: float = 0.0          # > 0: checkpoints are an average of the online net's weights (EMA, this rate a step)
+    decay: bool = False           # the step size falls linearly from lr to 0 over the run
     n_envs: int = DQNConfig.n_envs
     n_step: int = DQNConfig.n_step
     gamma: float = DQNConfig.gamma
@@ -230,6 +243,11 @@ class FineTune:
         if not 0 < self.every <= self.steps or self.steps % self.every or self.every % self.n_envs:
             raise ValueError(f"FineTune: steps ({self.steps}) must be a multiple of every ({self.every}), "
                              f"and every a positive multiple of the {self.n_envs} environments stepped together")
+
+
+def step_size(cfg: FineTune, step: int) -> float:
+    """Adam's step size after ``step`` env steps: ``cfg.lr``, or with ``cfg.decay`` falling linearly to 0."""
+    return cfg.lr * (1 - step / cfg.steps) if cfg.decay else cfg.lr
 
 
 def fine_tune(expert: nn.Module, cfg: FineTune, checkpoint, progress: bool = True) -> None:
@@ -274,6 +292,8 @@ def fine_tune(expert: nn.Module, cfg: FineTune, checkpoint, progress: bool = Tru
             budget += cfg.n_envs / cfg.train_frequency
             while budget >= 1:
                 budget -= 1
+                for group in opt.param_groups:
+                    group["lr"] = step_size(cfg, step)
                 obs, act, ret, next_obs, done, discount = buffer.sample(cfg.batch_size)
                 with torch.no_grad():
                     y = double_dqn_target(ret, q(next_obs), target(next_obs), done, discount)
@@ -320,7 +340,8 @@ def checkpoint_row(cfg: FineTune, step: int, net: nn.Module, refs: dict, minutes
     """One checkpoint against chapter 6's bar (:func:`lunarlab.verdicts.robustness_bar`) and its gate."""
     suite, nominal = scored(net, cfg.inputs, f"fine-tuned ({cfg.inputs})", refs["seeds"])
     bar = robustness_bar(suite, nominal, refs["start suite"], refs["start nominal"], refs["expert suite"])
-    return {"inputs": cfg.inputs, "seed": cfg.seed, "crash cost": cfg.crash_cost, "average": cfg.average, "steps": step,
+    return {"inputs": cfg.inputs, "seed": cfg.seed, "crash cost": cfg.crash_cost, "average": cfg.average,
+            "decay": cfg.decay, "steps": step,
             "minutes": round(minutes, 2),
             "suite failures": sum(r.failures for r in suite.values()),
             "per condition": {c: r.failures for c, r in suite.items()},
@@ -376,12 +397,14 @@ def main() -> None:
                         help="extra points a crash costs in training (the bar counts crashes; the return only -100)")
     parser.add_argument("--average", type=float, default=0.0,
                         help="checkpoint a moving average of the weights, at this rate per gradient step (0: none)")
+    parser.add_argument("--decay", action="store_true", help="the step size falls linearly to 0 over the run")
     parser.add_argument("--episodes", type=int, default=100, help="development seeds per condition")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args()
     try:
         configs = [FineTune(inputs=kind, seed=args.seed, steps=args.steps, every=args.every,
-                            crash_cost=args.crash_cost, average=args.average) for kind in args.inputs]
+                            crash_cost=args.crash_cost, average=args.average,
+                            decay=args.decay) for kind in args.inputs]
     except ValueError as e:
         parser.error(str(e))
     with eval_seeds_locked():

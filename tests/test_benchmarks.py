@@ -1,5 +1,6 @@
 """Benchmarks tune on development seeds: their ablation path never flies an evaluation seed."""
 
+import dataclasses
 import importlib.util
 import sys
 
@@ -226,6 +227,14 @@ def test_finetune_average_checkpoints_the_moving_average_not_the_network(reset_s
     moved = [(a - b).abs().max().item() for a, b in zip(nets[0.0].parameters(), start.parameters())]
     averaged = [(a - b).abs().max().item() for a, b in zip(nets[1e-9].parameters(), start.parameters())]
     assert max(moved) > 1e-3 and max(averaged) < 1e-6
+
+
+def test_finetune_decay_takes_the_step_size_linearly_to_zero():
+    bench = load_benchmark("finetune")
+    plain = bench.FineTune(steps=1600, every=800, lr=2e-4)
+    decayed = dataclasses.replace(plain, decay=True)
+    assert [bench.step_size(plain, s) for s in (0, 800, 1600)] == [2e-4] * 3
+    assert [bench.step_size(decayed, s) for s in (0, 400, 800, 1600)] == pytest.approx([2e-4, 1.5e-4, 1e-4, 0.0])
 
 
 def test_mcts_benchmark_recipe_changes_one_setting_and_refuses_bad_ones():

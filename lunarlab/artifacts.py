@@ -125,16 +125,18 @@ def _import_recorded(name: str) -> None:
     """Import ``name`` if it is a module of a package whose sources are recorded, so that its
     source is recorded too: a module imported inside a function is then in the key before that
     function first runs, and a key never depends on what the process happened to import before."""
-    packages = [f.package for f in sys.meta_path if isinstance(f, _RecordingFinder)]
-    if name in _TRIED or not any(name.startswith(p + ".") for p in packages):
+    if name in _TRIED:
         return
-    _TRIED.add(name)
+    packages = [f.package for f in sys.meta_path if isinstance(f, _RecordingFinder)]
+    if not any(name.startswith(p + ".") for p in packages):
+        return
     try:
         importlib.import_module(name)
     except ModuleNotFoundError as e:
         if e.name != name:   # the module exists but needs one that does not: say so
             raise
         # else ``name`` is something a module defines (``from .rollout import Episode``)
+    _TRIED.add(name)
 
 
 def _imports(name: str) -> set[str]:

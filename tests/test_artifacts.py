@@ -141,7 +141,7 @@ def fake_package(tmp_path, monkeypatch):
                         if not (isinstance(f, artifacts._RecordingFinder) and f.package == "fakepkg")]
     for name in [m for m in sys.modules if m == "fakepkg" or m.startswith("fakepkg.")]:
         del sys.modules[name]
-    artifacts._TRIED.difference_update({m for m in artifacts._TRIED if m.startswith("fakepkg.")})
+    artifacts._TRIED.difference_update([m for m in artifacts._TRIED if m.startswith("fakepkg.")])
 
 
 def test_key_is_that_of_the_code_that_ran(fake_package):

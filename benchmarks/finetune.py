@@ -290,10 +290,10 @@ def fine_tune(expert: nn.Module, cfg: FineTune, checkpoint, progress: bool = Tru
         bar.update(cfg.n_envs)
         if step >= cfg.learning_starts:
             budget += cfg.n_envs / cfg.train_frequency
+            for group in opt.param_groups:
+                group["lr"] = step_size(cfg, step)
             while budget >= 1:
                 budget -= 1
-                for group in opt.param_groups:
-                    group["lr"] = step_size(cfg, step)
                 obs, act, ret, next_obs, done, discount = buffer.sample(cfg.batch_size)
                 with torch.no_grad():
                     y = double_dqn_target(ret, q(next_obs), target(next_obs), done, discount)

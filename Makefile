@@ -48,9 +48,14 @@ ALLOW_ROOT = $(if $(filter 0,$(shell id -u)),--allow-root)
 # Pages written by the build and by nbval keep no progress bars (lunarlab/progress.py).
 html nbval nbval-first nbval-rest: export LUNARLAB_PROGRESS := 0
 
+# The -W build (jupyter-book build . -W --keep-going), BOOK_JOBS chapters at a time: Sphinx deals
+# the chapters in order into chunks of two (chapters 1-2, 3-4, 5-6, 7-8, appendix and intro, the
+# references), four chunks at a time. In a fresh clone chapter 3 trains the expert while 5 and 7
+# wait for it, then 4, 5 and 7 train side by side, and 8 builds what the others have not.
+BOOK_JOBS ?= 4
 html: $(BIN)/.installed
 	rm -rf _build/extra && $(BIN)/python -m lunarlab.book notebooks --out _build/extra/notebooks
-	$(BIN)/jupyter-book build . -W --keep-going
+	$(BIN)/python -m lunarlab.book html --jobs $(BOOK_JOBS)
 
 book: html
 	@echo

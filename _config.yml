@@ -10,7 +10,9 @@ execute:
   # Every chapter runs on every build: the library's artifact cache (trained
   # models) makes re-runs fast, and a changed library never serves stale output.
   execute_notebooks: force
-  timeout: 1800
+  # Per cell. make html executes chapters side by side (lunarlab.book html --jobs), so a cell
+  # may wait for a model that another chapter is training, as under nbval (3600 there too).
+  timeout: 3600
   allow_errors: false
   stderr_output: show
 
@@ -27,6 +29,9 @@ html:
   use_edit_page_button: false
   home_page_in_navbar: true
 
+latex:
+  use_jupyterbook_latex: false   # no PDF; its extension would keep Sphinx from reading in parallel
+
 launch_buttons:
   notebook_interface: classic
   binderhub_url: ""
@@ -37,6 +42,7 @@ sphinx:
   extra_extensions:
     - sphinx_exercise
     - sphinx-mathjax-offline
+    - lunarlab.book              # lets Sphinx read (execute) chapters in parallel
   config:
     html_extra_path: ["_build/extra"]
     nb_merge_streams: true

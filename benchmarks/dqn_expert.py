@@ -12,10 +12,10 @@ seed by seed, against the default recipe of the same training seed. Only
 say "held-out result".
 
 Each seed goes through the artifact cache (``load_expert``), so the chapter,
-which uses seed 0, finds its expert trained. The wall-clock figure is the one
+which uses seed 0, finds its expert trained. The CPU seconds are the ones
 measured while training (stored in the history); ``--refresh`` retrains.
 The bar: mean >= 250, mean - std >= 200, >= 95 % landed, <= 2 % hovered,
-<= 600 s of training on one thread.
+<= 600 CPU seconds of training on one thread.
 """
 
 from __future__ import annotations
@@ -50,13 +50,13 @@ def score(seed: int, name: str, override: dict, seeds, refresh: bool = False, pr
     cfg = dataclasses.replace(base or DQNConfig(seed=seed), seed=seed, **override)
     net, history = load_expert(cfg, refresh=refresh, progress=progress)
     result = evaluate(net, f"DQN seed {seed}, {name}", seeds=seeds)
-    row = dict(seed=seed, variant=name, env_steps=history["env_steps"], wall_s=round(history["wall_seconds"], 1),
+    row = dict(seed=seed, variant=name, env_steps=history["env_steps"], cpu_s=round(history["cpu_seconds"], 1),
                mean=round(result.mean, 1), std=round(result.std, 1),
                mean_minus_std=round(result.mean - result.std, 1),
                landed_pct=100 * result.landed / result.n, crashed_pct=100 * result.crashed / result.n,
                hovered_pct=100 * result.hovered / result.n, best_step=history["best_step"])
     row["bar"] = (row["mean"] >= 250 and row["mean_minus_std"] >= 200 and row["landed_pct"] >= 95
-                  and row["hovered_pct"] <= 2 and row["wall_s"] <= 600)
+                  and row["hovered_pct"] <= 2 and row["cpu_s"] <= 600)
     return row, result
 
 
@@ -114,12 +114,12 @@ def main() -> None:
                 print(json.dumps(row), flush=True)
 
     print(f"\non {args.episodes} development seeds ({DEV_SEEDS[0]} on); vs default: paired mean difference [95% CI]")
-    print("seed  variant                     env_steps  wall_s   mean    std  mean-std"
+    print("seed  variant                     env_steps   cpu_s   mean    std  mean-std"
           "  landed%  crashed%  hovered%  bar  vs default")
     for r in rows:
         paired = (f"{r['vs_default']:+.1f} [{r['vs_default_ci'][0]:+.1f}, {r['vs_default_ci'][1]:+.1f}]"
                   if "vs_default" in r else "")
-        print(f"{r['seed']:>4}  {r['variant']:<26}  {r['env_steps']:>9}  {r['wall_s']:>6.0f}  {r['mean']:>5.1f}"
+        print(f"{r['seed']:>4}  {r['variant']:<26}  {r['env_steps']:>9}  {r['cpu_s']:>6.0f}  {r['mean']:>5.1f}"
               f"  {r['std']:>5.1f}  {r['mean_minus_std']:>8.1f}  {r['landed_pct']:>7.0f}  {r['crashed_pct']:>8.0f}"
               f"  {r['hovered_pct']:>8.0f}  {'yes' if r['bar'] else 'NO ':3}  {paired}")
 

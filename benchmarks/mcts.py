@@ -368,7 +368,7 @@ def self_play_rows(training_seeds: list[int], config: SelfPlayConfig = SELF_PLAY
                               [round(m) for m in history["dev_mean"]],
                           f"planner's means by generation (its {config.episodes} planned episodes)":
                               [round(m) for m in history["planned_mean"]],
-                          "minutes": round(history["wall_seconds"] / 60, 1)}), flush=True)
+                          "CPU minutes": round(history["cpu_seconds"] / 60, 1)}), flush=True)
         if planner_sims is not None:
             planned, _ = planner_result(prior, f"MCTS {planner_sims}, self-play value {k}", seeds, planner,
                                         value=value)

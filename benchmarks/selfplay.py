@@ -41,7 +41,7 @@ from lunarlab.verdicts import robustness_bar
 
 def bar_row(name: str, agent, refs: dict, seeds, history: dict, league: list) -> dict:
     """Score ``agent`` and compare it with the start and the expert, seed by seed."""
-    minutes = history["wall_seconds"] / 60
+    minutes = history["cpu_seconds"] / 60
     suite = evaluate_suite(agent, name, seeds)
     nominal = evaluate(agent, name, seeds)
     vs_start, vs_expert = compare(suite, refs["start suite"]), compare(suite, refs["expert suite"])

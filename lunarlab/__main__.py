@@ -102,7 +102,7 @@ def add_table(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("table", help="the reward table of every agent, with its training cost",
                        description="Evaluate every agent (each loaded or trained through the cache) and print "
                                    "chapter 8's reward table: mean, spread, 95% CI of the mean, outcomes, "
-                                   "environment steps, expert labels, simulated steps and training minutes.")
+                                   "environment steps, expert labels, simulated steps and training CPU minutes.")
     p.add_argument("--agents", nargs="+", type=_agent_name, metavar="AGENT",
                    help="which agents (default: every agent this checkout provides)")
     _add_seeds(p, "eval")

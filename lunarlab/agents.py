@@ -12,7 +12,9 @@ histories:
   (exploration, demonstrations, its rollouts), validation flights not counted;
 * ``expert_labels``: states labelled by the expert;
 * ``simulated_steps``: steps simulated inside a planner's search;
-* ``minutes``: wall-clock training minutes on this machine, one thread.
+* ``minutes``: CPU minutes of training on this machine, one thread per process (a
+  planner's workers included): unlike wall-clock minutes, they do not grow when other
+  processes share the cores, as in a build that runs chapters side by side.
 
 An imitation student's cost is its own; the expert it learned from is listed
 in ``upstream`` and costs what its own row says.
@@ -156,7 +158,7 @@ def _load_expert(progress: bool) -> LoadedAgent:
     from .dqn import load_expert
 
     net, history = load_expert(progress=progress)
-    cost = TrainingCost(env_steps=int(history["env_steps"]), minutes=history["wall_seconds"] / 60)
+    cost = TrainingCost(env_steps=int(history["env_steps"]), minutes=history["cpu_seconds"] / 60)
     return LoadedAgent(AGENTS["expert"], net, fingerprint(net), cost, history=history)
 
 
@@ -180,7 +182,7 @@ def _load_student(name: str) -> Callable[[bool], LoadedAgent]:
         states = history["states"]
         labels = int(states[-1] if isinstance(states, (list, tuple)) else states)
         cost = TrainingCost(env_steps=labels, expert_labels=labels,
-                            minutes=history["wall_seconds"] / 60, upstream=("expert",))
+                            minutes=history["cpu_seconds"] / 60, upstream=("expert",))
         return LoadedAgent(AGENTS[name], student, fingerprint(student), cost, history=history)
     return load
 
@@ -282,7 +284,7 @@ def evaluate_many(jobs: Iterable[tuple[LoadedAgent, Sequence[int], Perturbation 
 # ------------------------------------------------------------ the reward table with training costs
 
 COST_COLUMNS = {"env_steps": "env steps", "expert_labels": "expert labels",
-                "simulated_steps": "simulated steps", "minutes": "training minutes"}
+                "simulated_steps": "simulated steps", "minutes": "training CPU minutes"}
 
 
 def comparison_table(loaded: Sequence[LoadedAgent], results: Sequence[EvalResult]):

@@ -292,22 +292,13 @@ def cached(name: str, config: Any, build: Callable[[Any], dict],
 _DEPTH = [0]     # builds running in this process, one inside another
 
 
-def _cpu_seconds() -> float:
-    """CPU seconds of this process and of the (finished) workers it forked (on Windows, which
-    has no ``resource`` module and no fork, this process's alone)."""
-    try:
-        import resource
-    except ImportError:
-        return time.process_time()
-    own, workers = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + workers.ru_utime + workers.ru_stime
-
-
 @contextlib.contextmanager
 def _logged_build(artifact: str):
     """Time one build; with ``LUNARLAB_BUILD_LOG`` set, append it there as a JSON line."""
+    from .workers import cpu_seconds
+
     log = os.environ.get("LUNARLAB_BUILD_LOG")
-    wall, cpu = time.time(), _cpu_seconds()
+    wall, cpu = time.time(), cpu_seconds()
     _DEPTH[0] += 1
     try:
         yield
@@ -315,7 +306,7 @@ def _logged_build(artifact: str):
         _DEPTH[0] -= 1
         if log:
             line = {"artifact": artifact, "started": round(wall, 1), "seconds": round(time.time() - wall, 2),
-                    "cpu_seconds": round(_cpu_seconds() - cpu, 2), "depth": _DEPTH[0], "pid": os.getpid(),
+                    "cpu_seconds": round(cpu_seconds() - cpu, 2), "depth": _DEPTH[0], "pid": os.getpid(),
                     "ppid": os.getppid()}
             with open(log, "a") as f:     # one short line per write: lines of two processes do not mix
                 f.write(json.dumps(line) + "\n")

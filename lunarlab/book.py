@@ -9,6 +9,10 @@
   with the solutions (gated ``solution-start`` ... ``solution-end`` blocks)
   removed (``student/`` at the top of the checkout, ignored by git and kept by
   ``make clean``).
+* ``python -m lunarlab.book html --jobs N`` builds the HTML book (``make html``):
+  ``jupyter-book build . -W --keep-going`` with N Sphinx reader processes, so
+  that chapters execute side by side (:func:`build_html`). This module is also
+  the Sphinx extension that lets Sphinx read in parallel (:func:`setup`).
 
 Writing an edition again never overwrites a notebook its reader has changed.
 Beside the notebooks, a manifest (:data:`MANIFEST`) keeps the hash of each
@@ -217,18 +221,72 @@ def describe(report: list[Written], edition: str) -> str:
     return "\n".join(lines)
 
 
+# Extensions that jupyter-book loads without saying whether Sphinx may read documents in
+# parallel, so that Sphinx reads one document (and executes one chapter) at a time. Both were
+# read (sphinx-multitoc-numbering 0.1.3, sphinx-mathjax-offline 0.0.2): neither keeps state per
+# document. The first replaces the numbering of sections, which runs in the main process after
+# all documents are read; the second sets MathJax's path and copies its files after the build.
+PARALLEL_READ_SAFE = ("sphinx_multitoc_numbering", "sphinx-mathjax-offline")
+
+
+def setup(app) -> dict:
+    """Sphinx extension (``_config.yml`` lists ``lunarlab.book``): declares the extensions of
+    :data:`PARALLEL_READ_SAFE` safe for parallel reading, once every extension is loaded."""
+    def declare(app) -> None:
+        for name in PARALLEL_READ_SAFE:
+            extension = app.extensions.get(name)
+            if extension is not None and extension.parallel_read_safe is None:
+                extension.parallel_read_safe = True
+
+    app.connect("builder-inited", declare)
+    return {"parallel_read_safe": True, "parallel_write_safe": True}
+
+
+def build_html(jobs: int = 1, root: Path = ROOT) -> bool:
+    """Build the book in ``root`` into ``root/_build/html``, as ``jupyter-book build ROOT -W
+    --keep-going`` does, with ``jobs`` reader processes (jupyter-book's command has no option
+    for it). Each executes its share of the chapters: Sphinx deals the documents, in the order
+    of their names, into chunks of ``len(documents) // jobs`` and reads ``jobs`` chunks at a
+    time (with fewer than 6 documents to read it reads them one by one). A chapter that needs a
+    model another one is training waits for it (the cache's lock), so a fresh clone trains each
+    model once, side by side with the chapters that need none. True if the build succeeded,
+    warnings included."""
+    import warnings
+
+    from jupyter_book.sphinx import build_sphinx
+
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, got {jobs}")
+    # sphinx-external-toc looks at every object in memory, torch's deprecated alias included
+    warnings.filterwarnings("ignore", message=r"`torch\.distributed\.reduce_op` is deprecated", category=FutureWarning)
+    result = build_sphinx(root, root / "_build" / "html", use_external_toc=True, noconfig=True,
+                          path_config=str(root / "_config.yml"),
+                          confoverrides={"external_toc_path": str(root / "_toc.yml"), "latex_individualpages": False},
+                          builder="html", warningiserror=True, keep_going=True, jobs=jobs)
+    return result == 0
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m lunarlab.book", description=__doc__.split("\n\n")[0])
-    parser.add_argument("edition", choices=["notebooks", "student"],
-                        help="notebooks: the full chapters; student: solutions removed")
+    parser.add_argument("command", choices=["notebooks", "student", "html"],
+                        help="notebooks: the full chapters; student: solutions removed; html: build the book")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="html: chapters executed side by side (Sphinx reader processes, default 1)")
     parser.add_argument("--out", type=Path,
                         help=f"output folder (default {NOTEBOOKS_DIR.relative_to(ROOT)} or {STUDENT_DIR.relative_to(ROOT)})")
     parser.add_argument("--force", action="store_true",
                         help="also replace notebooks you changed, keeping a timestamped backup of each")
     args = parser.parse_args(argv)
-    student = args.edition == "student"
+    if args.command == "html":
+        if args.jobs < 1:
+            parser.error(f"--jobs must be at least 1, got {args.jobs}")
+        ok = build_html(args.jobs)
+        print(f"The book is built: {ROOT / '_build' / 'html' / 'index.html'}" if ok
+              else "The build failed or gave warnings (see above).")
+        raise SystemExit(0 if ok else 1)
+    student = args.command == "student"
     out = args.out or (STUDENT_DIR if student else NOTEBOOKS_DIR)
-    print(describe(write_edition(out, student=student, force=args.force), args.edition))
+    print(describe(write_edition(out, student=student, force=args.force), args.command))
 
 
 if __name__ == "__main__":

@@ -42,7 +42,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import time
 from typing import Any
 
 import numpy as np
@@ -53,6 +52,7 @@ from .envs import N_ACTIONS, OBS_DIM, TRAIN_SEED_LIMIT, VALIDATION_SEEDS, check_
 from .nets import PolicyNet
 from .evaluate import evaluate
 from .progress import progress_bar
+from .workers import cpu_seconds
 
 LR_SCHEDULES = ("constant", "linear", "cosine")
 LOSSES = ("huber", "mse")
@@ -294,7 +294,7 @@ def train_dqn(config: DQNConfig = DQNConfig(), progress: bool = True) -> dict:
     cfg = config
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
-    start_time = time.perf_counter()
+    start_cpu = cpu_seconds()
 
     q_net = make_q_net(cfg)
     target_net = copy.deepcopy(q_net)
@@ -411,7 +411,7 @@ def train_dqn(config: DQNConfig = DQNConfig(), progress: bool = True) -> dict:
     for env in envs:
         env.close()
     history.update(env_steps=step, grad_steps=grad_steps, best_step=best["step"], stopped_early=step < cfg.total_steps,
-                   best_score=float(best["score"]), wall_seconds=time.perf_counter() - start_time)
+                   best_score=float(best["score"]), cpu_seconds=cpu_seconds() - start_cpu)
     return {"state_dict": best["state"], "history": history, "config": dataclasses.asdict(cfg)}
 
 

@@ -22,7 +22,6 @@ seeds only: demonstrations from ``seed_offset`` up, DAgger's rollouts after them
 from __future__ import annotations
 
 import dataclasses
-import time
 from typing import Sequence
 
 import numpy as np
@@ -33,7 +32,7 @@ from .envs import MAX_STEPS, N_ACTIONS, VALIDATION_SEEDS, check_training_seed, t
 from .evaluate import evaluate
 from .nets import PolicyNet
 from .rollout import Agent, greedy_actions, run_episodes, scores_of
-from .workers import parallel_map
+from .workers import cpu_seconds, parallel_map
 
 
 @dataclasses.dataclass(frozen=True)
@@ -197,9 +196,9 @@ def behavioral_cloning(expert: Agent, config: ImitationConfig = ImitationConfig(
 
     Returns an artifact: the student's state dict and a history with the loss
     per epoch, the action-matching accuracy on held-out expert states, the
-    dataset size and the training's wall-clock seconds.
+    dataset size and the training's CPU seconds.
     """
-    start = time.perf_counter()
+    start = cpu_seconds()
     holdout = demonstrations(expert, config.seeds("holdout"))
     data = demonstrations(expert, config.seeds("demo"))
     student, generator = new_student(config)
@@ -208,7 +207,7 @@ def behavioral_cloning(expert: Agent, config: ImitationConfig = ImitationConfig(
             "history": {"loss": losses, "accuracy": accuracy(student, holdout),
                         "states": len(data), "labelled_episodes": config.demo_episodes,
                         "demo_return_mean": float(data.returns.mean()),
-                        "wall_seconds": time.perf_counter() - start}}
+                        "cpu_seconds": cpu_seconds() - start}}
 
 
 def dagger(expert: Agent, config: ImitationConfig = ImitationConfig()) -> dict:
@@ -227,9 +226,9 @@ def dagger(expert: Agent, config: ImitationConfig = ImitationConfig()) -> dict:
     the states labelled that round (round 0: the demonstrations); per rollout
     round the share of visited states where the student's own choice differs
     from the expert's, and the mean return of those (noisy) rollouts; and the
-    training's wall-clock seconds.
+    training's CPU seconds.
     """
-    start = time.perf_counter()
+    start = cpu_seconds()
     holdout = demonstrations(expert, config.seeds("holdout"))
     data = demonstrations(expert, config.seeds("demo"))
     rollout_seeds = config.seeds("dagger")
@@ -258,7 +257,7 @@ def dagger(expert: Agent, config: ImitationConfig = ImitationConfig()) -> dict:
         student, generator = new_student(config)                # refit
         record(fit(student, data, config, generator, config.updates))
     history["labelled_episodes"] = config.demo_episodes + config.dagger_iterations * config.dagger_episodes
-    history["wall_seconds"] = time.perf_counter() - start
+    history["cpu_seconds"] = cpu_seconds() - start
     return {"state_dict": student.state_dict(), "history": history}
 
 

@@ -65,7 +65,7 @@ from .nets import PolicyNet
 from .progress import progress_bar
 from .rollout import Agent, Episode, scores_of
 from .simulator import Simulator, snapshot
-from .workers import default_workers, parallel_map
+from .workers import cpu_seconds, default_workers, parallel_map
 
 
 @dataclasses.dataclass(frozen=True)
@@ -510,7 +510,7 @@ def prior_value(prior: Agent, gamma: float = 0.99, episodes: int = 200,
     """The prior's own value, learned from its own flights: ``episodes`` greedy episodes of
     ``prior`` on training seeds, their discounted returns-to-go, and :func:`fit_value`.
     No expert is involved. Cached (key: the prior's weights, gamma, the seeds, the code).
-    Returns the value network and {"states", "r2", "mean_return", "seconds"}."""
+    Returns the value network and {"states", "r2", "mean_return", "cpu_seconds"}."""
     import lunarlab.mcts as this_module
     from .artifacts import cached, fingerprint
     from .rollout import run_episodes
@@ -518,7 +518,7 @@ def prior_value(prior: Agent, gamma: float = 0.99, episodes: int = 200,
     seeds = training_seeds(episodes, seed_offset)
 
     def build(_):
-        start = time.perf_counter()
+        start = cpu_seconds()
         flown = run_episodes(prior, seeds)
         obs = np.concatenate([e.observations[:-1] for e in flown])
         g = np.concatenate([returns_to_go(e.rewards, gamma) for e in flown])
@@ -527,13 +527,13 @@ def prior_value(prior: Agent, gamma: float = 0.99, episodes: int = 200,
             pred = net(torch.as_tensor(obs))[:, 0].numpy()
         r2 = 1.0 - float(np.mean((pred - g) ** 2) / np.var(g))
         return {"state_dict": net.state_dict(), "states": len(obs), "r2": r2,
-                "mean_return": float(np.mean([e.ret for e in flown])), "seconds": time.perf_counter() - start}
+                "mean_return": float(np.mean([e.ret for e in flown])), "cpu_seconds": cpu_seconds() - start}
 
     key = {"prior": fingerprint(prior), "gamma": gamma, "seeds": [seeds[0], len(seeds)]}
     art = cached("mcts-value", key, build, code=[this_module])
     net = PolicyNet(n_actions=1)
     net.load_state_dict(art["state_dict"])
-    return net.eval(), {k: art[k] for k in ("states", "r2", "mean_return", "seconds")}
+    return net.eval(), {k: art[k] for k in ("states", "r2", "mean_return", "cpu_seconds")}
 
 
 # ------------------------------------------------------------ the priors and cached planner evaluations
@@ -678,7 +678,7 @@ def mcts_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(), 
     from .envs import dev_seeds
     from .evaluate import evaluate
 
-    began = time.perf_counter()
+    began = cpu_seconds()      # with the planner's workers, once they finish
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
     net = copy.deepcopy(prior).eval()
@@ -718,7 +718,7 @@ def mcts_self_play(prior: PolicyNet, config: SelfPlayConfig = SelfPlayConfig(), 
             best = (score, copy.deepcopy(net.state_dict()), value and copy.deepcopy(value.state_dict()))
     history["best_generation"] = int(np.argmax(history["dev_mean"]))
     history["value_states"] = int(value_info["states"])      # the prior's own flights behind the first value
-    history["wall_seconds"] = time.perf_counter() - began
+    history["cpu_seconds"] = cpu_seconds() - began
     return {"state_dict": best[1], "value_state_dict": best[2], "history": history}
 
 
@@ -807,10 +807,10 @@ def course_agent(name: str, load: Callable, progress: bool = True) -> dict:
                 "episodes": lambda seeds: fly(seeds)[1]["episodes"],
                 "max_seeds": {"nominal": 100, "perturbed": 10},
                 "cost": {"env_steps": info["states"], "expert_labels": 0, "simulated_steps": 0,
-                         "minutes": info["seconds"] / 60, "upstream": ["dagger"]}}
+                         "minutes": info["cpu_seconds"] / 60, "upstream": ["dagger"]}}
     weak, weak_info = weak_prior(load("expert", progress).policy)
     net, _, history = train_self_play(weak, SELF_PLAY, progress=progress)
     return {"policy": net, "fingerprint": fingerprint(net), "history": history,
             "cost": {"env_steps": history["states"][-1] + history["value_states"],
                      "expert_labels": weak_info["demo_states"], "simulated_steps": history["simulated_steps"],
-                     "minutes": history["wall_seconds"] / 60, "upstream": ["expert"]}}
+                     "minutes": history["cpu_seconds"] / 60, "upstream": ["expert"]}}

@@ -39,7 +39,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import time
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -54,7 +53,7 @@ from .imitation import demonstrations
 from .nets import PolicyNet
 from .progress import progress_bar
 from .rollout import run_episodes
-from .workers import parallel_map
+from .workers import cpu_seconds, parallel_map
 
 OPPONENT_SELECTION = ("pfsp", "uniform", "last")
 CONDITION_KINDS = ("nominal", "wind", "gravity", "push")
@@ -362,7 +361,7 @@ def train_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig =
     """Self-play from ``start`` (the DAgger student); returns a torch.save-able artifact:
     the champion's state dict, every league member's, the history and the config."""
     cfg = config
-    t0 = time.perf_counter()
+    cpu0 = cpu_seconds()
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
 
@@ -540,7 +539,7 @@ def train_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig =
     match_rng = np.random.default_rng(54321)
     match_conditions = [draw_condition(CONDITION_KINDS[i % 4], match_rng) for i in range(len(MATCH_SEEDS))]
     match_returns = np.stack([play(member, MATCH_SEEDS, match_conditions) for member in league])
-    history.update(env_steps=step, grad_steps=grad_steps, wall_seconds=time.perf_counter() - t0,
+    history.update(env_steps=step, grad_steps=grad_steps, cpu_seconds=cpu_seconds() - cpu0,
                    league_size=len(league), win_rate_matrix=win_rate_matrix(match_returns).tolist(),
                    match_means=match_returns.mean(axis=1).tolist())
     return {"state_dict": champion.state_dict(), "league": [m.state_dict() for m in league],
@@ -588,5 +587,5 @@ def course_agent(name: str, load, progress: bool = True) -> dict:
     agent, history, _ = load_selfplay(start, expert, SelfPlayConfig(), progress=progress)
     return {"policy": agent, "fingerprint": fingerprint(agent),
             "cost": {"env_steps": int(history["env_steps"]), "expert_labels": int(history["demo_states"]),
-                     "simulated_steps": 0, "minutes": float(history["wall_seconds"]) / 60,
+                     "simulated_steps": 0, "minutes": float(history["cpu_seconds"]) / 60,
                      "upstream": ["dagger", "expert"]}}

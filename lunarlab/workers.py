@@ -17,6 +17,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Iterable, TypeVar
 
@@ -24,6 +25,19 @@ from .progress import progress_bar
 
 T = TypeVar("T")
 R = TypeVar("R")
+
+
+def cpu_seconds() -> float:
+    """CPU seconds used so far by this process and by the workers it forked that have
+    finished (on a platform without the ``resource`` module, this process's alone). Their
+    difference across a piece of work is what it cost on this machine, however many other
+    processes shared the cores meanwhile; wall-clock time is not."""
+    try:
+        import resource
+    except ImportError:
+        return time.process_time()
+    own, workers = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + workers.ru_utime + workers.ru_stime
 
 
 def can_fork() -> bool:

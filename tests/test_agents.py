@@ -141,7 +141,7 @@ def test_cli_evaluate_table_and_record(tmp_cache, tmp_path, capsys, monkeypatch)
     assert "5 dev seeds" in out and "turbulence_power=1.0" in out and "heuristic:" in out
     assert main(["table", "--agents", "heuristic", "--seeds", "dev", "--episodes", "5"]) == 0
     out = capsys.readouterr().out
-    assert "nominal world" in out and "training minutes" in out and "95% CI of the mean" in out
+    assert "nominal world" in out and "training CPU minutes" in out and "95% CI of the mean" in out
     gif = tmp_path / "h.gif"
     assert main(["record", "heuristic", "--seed", "7", "--out", str(gif)]) == 0
     assert gif.exists() and "return" in capsys.readouterr().out

@@ -1,5 +1,6 @@
 """The book's structure and its student edition."""
 
+import json
 import re
 import subprocess
 import sys
@@ -91,3 +92,64 @@ def test_full_edition_notebooks_are_valid_and_complete(tmp_path):
         assert nb.metadata.kernelspec.name == "python3"
         source = (ROOT / "book" / f"{path.stem}.md").read_text()
         assert source.count("```{code-cell}") == sum(c.cell_type == "code" for c in nb.cells)
+
+
+_TINY_CHAPTER = """---
+jupytext:
+  text_representation:
+    extension: .md
+    format_name: myst
+kernelspec:
+  display_name: Python 3
+  language: python
+  name: python3
+---
+
+# Chapter {n}
+
+```{{code-cell}} ipython3
+import json, os, time
+start = time.time()
+time.sleep(2)
+{extra}
+with open({log!r}, "a") as f:
+    f.write(json.dumps({{"chapter": {n}, "pid": os.getpid(), "start": start, "end": time.time()}}) + "\\n")
+```
+"""
+
+
+def _tiny_book(root: Path, chapters: int, extra: dict[int, str] | None = None) -> Path:
+    """A book of ``chapters`` executable chapters, each of which sleeps 2 s and logs when it ran."""
+    log = root / "ran.jsonl"
+    (root / "_config.yml").write_text(
+        "title: tiny\nonly_build_toc_files: true\nexclude_patterns: ['_build', 'ran.jsonl']\n"
+        "execute:\n  execute_notebooks: force\n  timeout: 60\n"
+        "latex:\n  use_jupyterbook_latex: false\n"
+        "sphinx:\n  extra_extensions:\n    - lunarlab.book\n")
+    (root / "index.md").write_text("# Tiny\n")
+    (root / "_toc.yml").write_text("format: jb-book\nroot: index\nchapters:\n"
+                                   + "".join(f"  - file: c{n}\n" for n in range(chapters)))
+    for n in range(chapters):
+        (root / f"c{n}.md").write_text(_TINY_CHAPTER.format(n=n, log=str(log), extra=(extra or {}).get(n, "")))
+    return log
+
+
+def test_html_build_executes_chapters_side_by_side(tmp_path):
+    log = _tiny_book(tmp_path, chapters=6)
+    assert book.build_html(jobs=3, root=tmp_path)
+    runs = [json.loads(line) for line in log.read_text().splitlines()]
+    assert sorted(r["chapter"] for r in runs) == list(range(6))     # each chapter executed once
+    assert (tmp_path / "_build" / "html" / "c5.html").exists()
+    overlapping = [(a["chapter"], b["chapter"]) for a in runs for b in runs
+                   if a["pid"] != b["pid"] and a["start"] < b["start"] < a["end"]]
+    assert overlapping, f"no two chapters ran at the same time: {runs}"
+
+
+def test_html_build_fails_when_a_chapter_fails_in_a_parallel_reader(tmp_path):
+    _tiny_book(tmp_path, chapters=6, extra={4: "raise RuntimeError('chapter 4 is broken')"})
+    assert not book.build_html(jobs=3, root=tmp_path)
+
+
+def test_html_build_needs_at_least_one_job():
+    with pytest.raises(ValueError, match="at least 1"):
+        book.build_html(jobs=0)

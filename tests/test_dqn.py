@@ -79,7 +79,7 @@ def tiny_artifact():
 def test_tiny_training_history(tiny_artifact):
     h = tiny_artifact["history"]
     for key in ("episode_returns", "episode_end_steps", "losses", "loss_steps", "epsilon",
-                "epsilon_steps", "val_steps", "val_mean", "val_std", "val_score", "wall_seconds",
+                "epsilon_steps", "val_steps", "val_mean", "val_std", "val_score", "cpu_seconds",
                 "env_steps", "grad_steps", "best_step"):
         assert key in h, key
     assert h["env_steps"] == 3_000
@@ -152,6 +152,6 @@ def test_load_expert_through_cache(tmp_path, monkeypatch):
     assert not net.training and history["env_steps"] == 3_000
     assert len(list(tmp_path.glob("dqn-expert-*.pt"))) == 1
     net2, history2 = load_expert(cfg, progress=False)   # second call: from disk
-    assert history2["wall_seconds"] == history["wall_seconds"]
+    assert history2["cpu_seconds"] == history["cpu_seconds"]
     obs = torch.randn(3, 8)
     assert torch.equal(net(obs), net2(obs))

@@ -55,7 +55,7 @@ def test_dagger_history_has_one_entry_per_round():
     assert h["states"][0] < h["states"][1] < h["states"][2]
     assert h["labelled_episodes"] == 4
     assert len(h["validation"]) == len(h["median_gap"]) == 3
-    assert h["wall_seconds"] > 0
+    assert h["cpu_seconds"] > 0
     student = imitation.load_student(artifact, SMALL)
     assert student(__import__("torch").zeros(1, 8)).shape == (1, 4)
 

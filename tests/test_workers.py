@@ -1,6 +1,7 @@
 """Independent jobs on two processes give what they give in one."""
 
 import os
+import time
 
 import pytest
 import torch
@@ -62,3 +63,19 @@ def test_the_workers_setting_is_checked(monkeypatch):
         monkeypatch.setenv("LUNARLAB_WORKERS", bad)
         with pytest.raises(ValueError, match="LUNARLAB_WORKERS must be a positive integer"):
             workers.default_workers()
+
+
+@pytest.mark.skipif(not workers.can_fork(), reason="workers are forked only on Linux")
+def test_cpu_seconds_count_the_workers_time_and_not_the_waiting():
+    def burn(_):
+        start = time.process_time()
+        while time.process_time() - start < 0.3:
+            pass
+        return time.process_time() - start
+
+    before = workers.cpu_seconds()
+    used = parallel_map(burn, range(2), workers=2)
+    assert workers.cpu_seconds() - before >= 0.9 * sum(used)     # the parent itself only waited
+    before = workers.cpu_seconds()
+    time.sleep(0.3)
+    assert workers.cpu_seconds() - before < 0.1

@@ -51,7 +51,8 @@ html nbval nbval-first nbval-rest: export LUNARLAB_PROGRESS := 0
 # The -W build (jupyter-book build . -W --keep-going), BOOK_JOBS chapters at a time: Sphinx deals
 # the chapters in order into chunks of two (chapters 1-2, 3-4, 5-6, 7-8, appendix and intro, the
 # references), four chunks at a time. In a fresh clone chapter 3 trains the expert while 5 and 7
-# wait for it, then 4, 5 and 7 train side by side, and 8 builds what the others have not.
+# wait for it (every later chapter needs it); then 4, 5 and 7 train side by side, 6 after 5 and 8
+# after 7, each chapter waiting for a model another one is training (the cache's lock).
 BOOK_JOBS ?= 4
 html: $(BIN)/.installed
 	rm -rf _build/extra && $(BIN)/python -m lunarlab.book notebooks --out _build/extra/notebooks

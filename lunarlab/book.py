@@ -280,10 +280,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.command == "html":
         if args.jobs < 1:
             parser.error(f"--jobs must be at least 1, got {args.jobs}")
-        ok = build_html(args.jobs)
-        print(f"The book is built: {ROOT / '_build' / 'html' / 'index.html'}" if ok
-              else "The build failed or gave warnings (see above).")
-        raise SystemExit(0 if ok else 1)
+        if not build_html(args.jobs):
+            raise SystemExit("The build failed or gave warnings (see above).")
+        return
     student = args.command == "student"
     out = args.out or (STUDENT_DIR if student else NOTEBOOKS_DIR)
     print(describe(write_edition(out, student=student, force=args.force), args.command))

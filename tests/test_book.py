@@ -108,21 +108,32 @@ kernelspec:
 # Chapter {n}
 
 ```{{code-cell}} ipython3
-import json, os, time
-start = time.time()
-time.sleep(2)
+import json, time
+from pathlib import Path
+running = Path({running!r})
+mine, met = running / "c{n}", running.parent / "met"
+mine.touch()
+deadline = time.time() + 15
+while (not (others := sorted(p.name for p in running.iterdir() if p != mine)) and not met.exists()
+       and time.time() < deadline):
+    time.sleep(0.1)      # wait (at most 15 s) until another chapter is running too, or two have met
+if others:
+    met.touch()
 {extra}
+mine.unlink()
 with open({log!r}, "a") as f:
-    f.write(json.dumps({{"chapter": {n}, "pid": os.getpid(), "start": start, "end": time.time()}}) + "\\n")
+    f.write(json.dumps({{"chapter": {n}, "beside": others}}) + "\\n")
 ```
 """
 
 
 def _tiny_book(root: Path, chapters: int, extra: dict[int, str] | None = None) -> Path:
-    """A book of ``chapters`` executable chapters, each of which sleeps 2 s and logs when it ran."""
-    log = root / "ran.jsonl"
+    """A book of ``chapters`` executable chapters. Each waits until another one is running (at
+    most 15 s, and no longer once two have met) and logs which ones it saw running beside it."""
+    log, running = root / "ran.jsonl", root / "running"
+    running.mkdir()
     (root / "_config.yml").write_text(
-        "title: tiny\nonly_build_toc_files: true\nexclude_patterns: ['_build', 'ran.jsonl']\n"
+        "title: tiny\nonly_build_toc_files: true\nexclude_patterns: ['_build', 'ran.jsonl', 'running', 'met']\n"
         "execute:\n  execute_notebooks: force\n  timeout: 60\n"
         "latex:\n  use_jupyterbook_latex: false\n"
         "sphinx:\n  extra_extensions:\n    - lunarlab.book\n")
@@ -130,7 +141,8 @@ def _tiny_book(root: Path, chapters: int, extra: dict[int, str] | None = None) -
     (root / "_toc.yml").write_text("format: jb-book\nroot: index\nchapters:\n"
                                    + "".join(f"  - file: c{n}\n" for n in range(chapters)))
     for n in range(chapters):
-        (root / f"c{n}.md").write_text(_TINY_CHAPTER.format(n=n, log=str(log), extra=(extra or {}).get(n, "")))
+        (root / f"c{n}.md").write_text(_TINY_CHAPTER.format(n=n, log=str(log), running=str(running),
+                                                            extra=(extra or {}).get(n, "")))
     return log
 
 
@@ -140,9 +152,7 @@ def test_html_build_executes_chapters_side_by_side(tmp_path):
     runs = [json.loads(line) for line in log.read_text().splitlines()]
     assert sorted(r["chapter"] for r in runs) == list(range(6))     # each chapter executed once
     assert (tmp_path / "_build" / "html" / "c5.html").exists()
-    overlapping = [(a["chapter"], b["chapter"]) for a in runs for b in runs
-                   if a["pid"] != b["pid"] and a["start"] < b["start"] < a["end"]]
-    assert overlapping, f"no two chapters ran at the same time: {runs}"
+    assert any(r["beside"] for r in runs), f"no chapter ran while another one did: {runs}"
 
 
 def test_html_build_fails_when_a_chapter_fails_in_a_parallel_reader(tmp_path):

@@ -44,6 +44,12 @@ from .envs import MAX_STEPS, Perturbation, make_env
 SOLVER_ITERATIONS = (6 * 30, 2 * 30)   # LunarLander's Box2D velocity and position iterations
 SETTLE_STEPS = 30    # the legs swing onto their joint limits after reset: the full solver until then
 
+# LunarLander's constants as Simulator.step uses them, each computed as its step computes it
+_SCALE, _DT = _ll.SCALE, 1.0 / _ll.FPS
+_MAIN_ENGINE_Y = _ll.MAIN_ENGINE_Y_LOCATION / _ll.SCALE
+_HALF_W, _HALF_H = _ll.VIEWPORT_W / _ll.SCALE / 2, _ll.VIEWPORT_H / _ll.SCALE / 2
+_LEG_DOWN = _ll.LEG_DOWN / _ll.SCALE
+
 
 class Snapshot(NamedTuple):
     """The restorable state of one LunarLander episode (see the module docstring)."""
@@ -151,10 +157,14 @@ class Simulator:
 
         The same physics as Gymnasium's ``LunarLander.step`` (discrete actions, no
         rendering), written without its per-step checks and numpy scalar work, so
-        that a planner's lookahead runs about three times faster. The replay
-        tests hold it to the real environment's trajectory.
+        that a planner's lookahead runs several times faster. It computes every
+        number with the same operations in the same order: from the same reset and
+        the same noise it flies a whole landing exactly as Gymnasium's step does,
+        bit for bit (a test holds it to that).
         """
         u, action = self.env, int(action)
+        if not 0 <= action < 4:
+            raise ValueError(f"action must be 0, 1, 2 or 3, got {action}")
         lander, legs = u.lander, u.legs
         if u.enable_wind and not (legs[0].ground_contact or legs[1].ground_contact):
             k = u.wind_idx
@@ -165,35 +175,35 @@ class Simulator:
             lander.ApplyTorque(math.tanh(math.sin(0.02 * k) + math.sin(math.pi * 0.01 * k))
                                * u.turbulence_power, True)
             u.torque_idx = k + 1
-        if not 0 <= action < 4:
-            raise ValueError(f"action must be 0, 1, 2 or 3, got {action}")
-        tip = (math.sin(lander.angle), math.cos(lander.angle))
+        angle = lander.angle
+        tip = (math.sin(angle), math.cos(angle))
         side = (-tip[1], tip[0])
-        d0, d1 = (-1.0 + 2.0 * self.rng.random(2)) / _ll.SCALE      # the engine's dispersion
-        d0, d1 = float(d0), float(d1)
-        px, py = lander.position
+        r0, r1 = self.rng.random(2).tolist()            # the engine's dispersion
+        d0, d1 = (-1.0 + 2.0 * r0) / _SCALE, (-1.0 + 2.0 * r1) / _SCALE
+        pos = lander.position
+        px, py = pos.x, pos.y
         m_power = s_power = 0.0
         if action == 2:
             m_power = 1.0
-            ox = tip[0] * (_ll.MAIN_ENGINE_Y_LOCATION / _ll.SCALE + 2 * d0) + side[0] * d1
-            oy = -tip[1] * (_ll.MAIN_ENGINE_Y_LOCATION / _ll.SCALE + 2 * d0) - side[1] * d1
+            ox = tip[0] * (_MAIN_ENGINE_Y + 2 * d0) + side[0] * d1
+            oy = -tip[1] * (_MAIN_ENGINE_Y + 2 * d0) - side[1] * d1
             lander.ApplyLinearImpulse((-ox * _ll.MAIN_ENGINE_POWER, -oy * _ll.MAIN_ENGINE_POWER),
                                       (px + ox, py + oy), True)
-        elif action in (1, 3):
+        elif action != 0:
             s_power, direction = 1.0, action - 2
-            away = 3 * d1 + direction * _ll.SIDE_ENGINE_AWAY / _ll.SCALE
+            away = 3 * d1 + direction * _ll.SIDE_ENGINE_AWAY / _SCALE
             ox = tip[0] * d0 + side[0] * away
             oy = -tip[1] * d0 - side[1] * away
-            pos = (px + ox - tip[0] * 17 / _ll.SCALE, py + oy + tip[1] * _ll.SIDE_ENGINE_HEIGHT / _ll.SCALE)
-            lander.ApplyLinearImpulse((-ox * _ll.SIDE_ENGINE_POWER, -oy * _ll.SIDE_ENGINE_POWER), pos, True)
+            at = (px + ox - tip[0] * 17 / _SCALE, py + oy + tip[1] * _ll.SIDE_ENGINE_HEIGHT / _SCALE)
+            lander.ApplyLinearImpulse((-ox * _ll.SIDE_ENGINE_POWER, -oy * _ll.SIDE_ENGINE_POWER), at, True)
         if (self.iterations == SOLVER_ITERATIONS or self.steps < SETTLE_STEPS
                 or legs[0].contacts or legs[1].contacts or lander.contacts):
-            u.world.Step(1.0 / _ll.FPS, *SOLVER_ITERATIONS)   # legs settling, or near the ground
+            u.world.Step(_DT, *SOLVER_ITERATIONS)   # legs settling, or near the ground
         else:
-            u.world.Step(1.0 / _ll.FPS, *self.iterations)
+            u.world.Step(_DT, *self.iterations)
         pos, vel = lander.position, lander.linearVelocity
-        w, h = _ll.VIEWPORT_W / _ll.SCALE / 2, _ll.VIEWPORT_H / _ll.SCALE / 2
-        state = [(pos.x - w) / w, (pos.y - (u.helipad_y + _ll.LEG_DOWN / _ll.SCALE)) / h,
+        w, h = _HALF_W, _HALF_H
+        state = [(pos.x - w) / w, (pos.y - (u.helipad_y + _LEG_DOWN)) / h,
                  vel.x * w / _ll.FPS, vel.y * h / _ll.FPS, lander.angle,
                  20.0 * lander.angularVelocity / _ll.FPS,
                  1.0 if legs[0].ground_contact else 0.0, 1.0 if legs[1].ground_contact else 0.0]

@@ -1,3 +1,5 @@
+import copy
+
 import numpy as np
 import pytest
 
@@ -37,6 +39,29 @@ def test_contact_drift_is_measured_and_landings_keep_their_outcome(iterations):
     # after contact the copy may drift (no warm-start impulses, no sleep timer): measured, not zero-asserted
     ends = [(d["end_real"], d["end_copy"]) for d in reports]
     assert all(d["final_copy"] in (None, d["final_real"]) for d in reports), ends
+
+
+@pytest.mark.parametrize("perturbation", [None, WINDY], ids=["calm", "wind-turbulence"])
+def test_simulator_step_is_gymnasiums_step_bit_for_bit(perturbation):
+    """From the same reset and the same noise, the lean step flies whole landings exactly as
+    Gymnasium's step does: every observation, reward and ending, leg contacts and rest included."""
+    steps, landed, touching = 0, 0, 0
+    for seed in training_seeds(6):
+        env = make_env(perturbation)
+        obs, _ = env.reset(seed=seed)
+        sim = Simulator(seed, perturbation, rng=copy.deepcopy(env.unwrapped.np_random))
+        while True:
+            action = int(np.argmax(heuristic_policy(obs[None])[0]))
+            obs, reward, terminated, truncated, _ = env.step(action)
+            sim_obs, sim_reward, sim_terminated, sim_truncated = sim.step(action)
+            assert np.array_equal(sim_obs, obs) and sim_reward == reward, (seed, steps)
+            assert (sim_terminated, sim_truncated) == (terminated, truncated), (seed, steps)
+            steps += 1
+            touching += bool(obs[6] or obs[7])
+            if terminated or truncated:
+                break
+        landed += reward == 100
+    assert landed >= 3 and touching > 100 and steps > 1000, (landed, touching, steps)
 
 
 def test_restore_rewinds_the_real_env_including_its_step_count():

@@ -300,7 +300,7 @@ def train_dqn(config: DQNConfig = DQNConfig(), progress: bool = True) -> dict:
     target_net = copy.deepcopy(q_net)
     for p in target_net.parameters():
         p.requires_grad_(False)
-    optimizer = torch.optim.Adam(q_net.parameters(), lr=cfg.lr, eps=cfg.adam_eps, foreach=True)   # same bits as the default loop, faster
+    optimizer = torch.optim.Adam(q_net.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
     loss_fn = nn.SmoothL1Loss() if cfg.loss == "huber" else nn.MSELoss()
     online_params, target_params = list(q_net.parameters()), list(target_net.parameters())
 

@@ -370,8 +370,7 @@ def train_selfplay(start: nn.Module, expert: nn.Module, config: SelfPlayConfig =
     net = SelfPlayNet(copy.deepcopy(start), copy.deepcopy(expert)).train()
     target = copy.deepcopy(net).eval()
     optimizer = torch.optim.Adam([{"params": net.policy.parameters(), "lr": cfg.lr},
-                                  {"params": net.critic.parameters(), "lr": cfg.critic_lr}],
-                                 foreach=True)     # the same bits as the default loop over tensors, faster
+                                  {"params": net.critic.parameters(), "lr": cfg.critic_lr}])
     demo_obs, demo_act = torch.from_numpy(demo.observations), torch.from_numpy(demo.actions).long()
 
     def frozen(module):

@@ -61,6 +61,8 @@ def test_simulator_step_is_gymnasiums_step_bit_for_bit(perturbation):
             if terminated or truncated:
                 break
         landed += reward == 100
+        env.close()
+        sim.close()
     assert landed >= 3 and touching > 100 and steps > 1000, (landed, touching, steps)
 
 

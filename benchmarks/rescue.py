@@ -2,6 +2,7 @@
 
     OMP_NUM_THREADS=1 python benchmarks/rescue.py                  # 100 dev seeds, the chapter's table, then the search
     OMP_NUM_THREADS=1 python benchmarks/rescue.py --population 512 --rounds 6
+    OMP_NUM_THREADS=1 python benchmarks/rescue.py --planner 16 64 --margin 0   # instead: does search save them?
 
 First the table of chapter 6 (:func:`lunarlab.rescue.rescue_table`, cached):
 each flight the expert loses on development seeds under a suite condition,
@@ -20,19 +21,38 @@ search): of the expert's 135 lost flights, one window saved 82 and the search
 neither saved were all pushed (15 by 2, 31 by 3) and lost at a median of 47.5
 steps, under a second after the shove. Every loss in wind or changed gravity
 was saved by one or the other.
+
+``--planner`` asks instead whether search saves them: chapter 7's planner
+with the DAgger prior (``mcts.PLANNERS["DAgger"]``, at each simulation budget
+given, ``--margin`` its override margin) flies the same development seeds
+under each condition of the suite, in a copy of the world that knows the
+wind's course and the shove. One JSON line per condition and one for the
+suite: the failures (crashed + hovered) of the expert and of DAgger flown
+alone, and of each planner; the suite's line adds chapter 6's bar (at most
+half the expert's failures) and the planners' minutes (wall, two cores).
+
+Run on 22 December with ``--planner`` (the course's planner: 16 simulations,
+margin 2; 7.9 minutes): of the 600 flights the expert lost 135, DAgger 110 and
+the planner 109 (9, 22, 5, 0, 26 and 47 in the suite's order; DAgger 12, 23,
+5, 0, 24, 46), against at most 67 for the bar. Letting search override the
+prior freely did worse: with ``--margin 0``, under push 3, push 2 and wind 10
+alone (of the suite; 35 minutes), the planner lost 106 flights at 16
+simulations and 114 at 64, where DAgger and the course's planner lost 82.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 
 import numpy as np
 
 import lunarlab  # noqa: F401  (one torch thread)
-from lunarlab import agents, rescue
+from lunarlab import agents, mcts, rescue
 from lunarlab.envs import N_ACTIONS, ROBUSTNESS_SUITE, dev_seeds, eval_seeds_locked
+from lunarlab.evaluate import evaluate
 from lunarlab.progress import progress_bar
 from lunarlab.rollout import run_episode
 
@@ -60,6 +80,34 @@ def sequence_search(pilot, seed: int, condition, horizon: int, population: int, 
     return {"saved": False, "round": rounds, "best return": float(best)}
 
 
+def planner_rows(expert, dagger, seeds, budgets: list[int], margin: float | None,
+                 suite=ROBUSTNESS_SUITE) -> list[dict]:
+    """The expert, DAgger and chapter 7's planner with DAgger's prior (at each budget) under each
+    condition of ``suite``, on the same seeds: a line of failures per condition, then the suite's
+    (each printed as it comes, and returned)."""
+    course = mcts.PLANNERS["DAgger"]
+    margin = course.override_margin if margin is None else margin
+    configs = {f"planner, {b} simulations": dataclasses.replace(course, simulations=b, override_margin=margin)
+               for b in budgets or [course.simulations]}
+    value, _ = mcts.prior_value(dagger, course.gamma)
+    lines, minutes = [], dict.fromkeys(configs, 0.0)
+    for name, condition in suite.items():
+        line = {"condition": name, "expert": evaluate(expert, "expert", seeds, condition).failures,
+                "DAgger": evaluate(dagger, "DAgger", seeds, condition).failures}
+        for label, config in configs.items():
+            result, record = mcts.planner_result(dagger, label, seeds, config, condition, value=value)
+            line[label] = result.failures
+            minutes[label] += record["seconds"] / 60
+        lines.append(line)
+        print(json.dumps(line), flush=True)
+    total = {k: sum(line[k] for line in lines) for k in lines[0] if k != "condition"}
+    lines.append({"condition": "suite", **total, "bar: at most": total["expert"] // 2, "dev seeds": len(seeds),
+                  "override margin": margin,
+                  "minutes (wall, cached after the first run)": {k: round(v, 1) for k, v in minutes.items()}})
+    print(json.dumps(lines[-1]), flush=True)
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=100, help="development seeds (default 100, as chapter 6)")
@@ -67,7 +115,17 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=60, help="actions searched from the start (default 60)")
     parser.add_argument("--population", type=int, default=256, help="sequences per round (default 256)")
     parser.add_argument("--rounds", type=int, default=4, help="rounds of the search (default 4)")
+    parser.add_argument("--planner", type=int, nargs="*", metavar="SIMS",
+                        help="instead: chapter 7's DAgger planner at these simulation budgets (none: its own)")
+    parser.add_argument("--margin", type=float, help="with --planner: its override margin (default: the course's)")
     args = parser.parse_args()
+    if args.planner is not None:
+        if any(b < 1 for b in args.planner):
+            raise SystemExit(f"--planner takes simulation budgets >= 1, got {args.planner}")
+        with eval_seeds_locked():
+            planner_rows(agents.load("expert").policy, agents.load("dagger").policy, dev_seeds(args.seeds),
+                         args.planner, args.margin)
+        return
 
     with eval_seeds_locked():
         expert = agents.load("expert").policy

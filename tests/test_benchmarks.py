@@ -271,3 +271,22 @@ def test_mcts_benchmark_stops_on_bad_planner_value_repeats_margins_or_variants_b
     monkeypatch.setattr(bench, "run", lambda args: pytest.fail(f"ran despite {argv}"))
     with pytest.raises(SystemExit, match=message):
         bench.main()
+
+
+def test_rescue_planner_rows_fly_only_the_dev_seeds_they_are_given(reset_seeds):
+    import torch
+
+    from lunarlab.envs import ROBUSTNESS_SUITE
+    from lunarlab.nets import PolicyNet
+
+    bench = load_benchmark("rescue")
+    torch.manual_seed(0)
+    expert, dagger = PolicyNet().eval(), PolicyNet().eval()
+    reset_seeds.clear()
+    lines = bench.planner_rows(expert, dagger, DEV_SEEDS[5:7], [1, 2], 0.0, {"push 3": ROBUSTNESS_SUITE["push 3"]})
+    assert [line["condition"] for line in lines] == ["push 3", "suite"]
+    assert set(lines[0]) == {"condition", "expert", "DAgger", "planner, 1 simulations", "planner, 2 simulations"}
+    assert all(0 <= lines[0][k] <= 2 for k in lines[0] if k != "condition")
+    assert lines[1]["bar: at most"] == lines[1]["expert"] // 2 and lines[1]["override margin"] == 0.0
+    used = {s for s in reset_seeds if s is not None}
+    assert set(DEV_SEEDS[5:7]) <= used and not used & set(EVAL_SEEDS)

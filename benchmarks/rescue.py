@@ -119,6 +119,8 @@ def main() -> None:
                         help="instead: chapter 7's DAgger planner at these simulation budgets (none: its own)")
     parser.add_argument("--margin", type=float, help="with --planner: its override margin (default: the course's)")
     args = parser.parse_args()
+    if args.margin is not None and args.planner is None:
+        raise SystemExit("--margin is the planner's: give it with --planner")
     if args.planner is not None:
         if any(b < 1 for b in args.planner):
             raise SystemExit(f"--planner takes simulation budgets >= 1, got {args.planner}")

@@ -26,7 +26,8 @@ was saved by one or the other.
 with the DAgger prior (``mcts.PLANNERS["DAgger"]``, at each simulation budget
 given, ``--margin`` its override margin) flies the same development seeds
 under each condition of the suite, in a copy of the world that knows the
-wind's course and the shove. One JSON line per condition and one for the
+wind's course and the shove (its own engine noise, and a cheaper solver in
+free flight). One JSON line per condition and one for the
 suite: the failures (crashed + hovered) of the expert and of DAgger flown
 alone, and of each planner; the suite's line adds chapter 6's bar (at most
 half the expert's failures) and the planners' minutes (wall, two cores).

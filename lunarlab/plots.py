@@ -126,6 +126,35 @@ def episode_trace(parts: Mapping[str, np.ndarray], title: str) -> plt.Figure:
     return fig
 
 
+def contact_flags(record, title: str) -> plt.Figure:
+    """One flight's legs, one row each (``record``: :func:`lunarlab.contacts.replay_contacts`):
+    shaded where the physics has the leg on the ground, the observation's flag as a line,
+    and marks where the flag reads 0 on the ground. The steps start shortly before touchdown."""
+    down = record[record["pieces"] > 0]
+    first = int(down["step"].min()) - 10 if len(down) else 0
+    legs = list(dict.fromkeys(record["leg"]))
+    fig, axes = plt.subplots(len(legs), 1, figsize=(7.5, 1.6 + 1.2 * len(legs)), sharex=True, squeeze=False)
+    for ax, leg in zip(axes[:, 0], legs):
+        r = record[(record["leg"] == leg) & (record["step"] >= first)]
+        touching = (r["pieces"] > 0).to_numpy()
+        ax.fill_between(r["step"], 0, touching, step="mid", color="#76b7b2", alpha=0.35,
+                        label="leg on the ground (physics)")
+        ax.step(r["step"], r["flag"].astype(float), where="mid", color=NEUTRAL, lw=1.5,
+                label="flag in the observation")
+        wrong = r[r["wrong"]]
+        ax.plot(wrong["step"], np.full(len(wrong), 0.5), "|", color="#c44e52", ms=8,
+                label="flag wrong")
+        ax.set_yticks([0, 1])
+        ax.set_ylim(-0.15, 1.15)
+        ax.set_ylabel(f"{leg} leg")
+    axes[0, 0].set_title(title)
+    axes[-1, 0].set_xlabel("step")
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize="small",
+               frameon=False)
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    return fig
+
+
 def road_experiment(result, shown: int = 8) -> plt.Figure:
     """Left: rollouts on the road, first exits marked. Right: cumulative off-road share."""
     from .road import Road

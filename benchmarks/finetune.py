@@ -70,6 +70,40 @@ won); seed 3's lost more flights than the expert. Against the average alone
 at 400,000 steps (73 and 83 for seeds 0 and 1) that is no help, and the
 training seed moves the count more than any recipe here did.
 
+``--kinds W W W W`` weights the kinds of training condition an episode is
+drawn from (nominal, wind, gravity, push; by default all alike). Each row
+also splits the suite's failures into crashes and hovers, and counts the
+hovers that stood on a wrong leg flag (:func:`hovered_on_a_wrong_flag`;
+chapter 1 shows how Gymnasium's flag reads 0 for a foot on a seam of the
+ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
+400,000 steps, 4.9-5.1 minutes a run, two at a time:
+
+* ``--kinds 0.1 0.3 0.1 0.5``: the last checkpoints of seeds 0 to 3 lost 88,
+  70, 93 and 88 suite flights (70-100 over the 16 checkpoints), against 89,
+  66, 78 and 134 with the kinds alike: a narrower spread, no lower count.
+  They crashed 57-70 times and hovered 13-28 (2-17 of those on a wrong
+  flag); the gate refused all 16 checkpoints (0.10-0.44 of its flights won).
+* With the kinds alike (a scratch run that reproduced the rows above), seed
+  1's last checkpoint crashed 59 times and hovered 7, seed 3's crashed 116
+  and hovered 18. Seed 3's pushed flights leave the screen (54 of its 56
+  crashes under push 3 end off screen, a median of 54 steps in); seed 1
+  lands 24 of those flights.
+* So hovers are a fifth to a third of what these learners lose. Of the 71
+  hovers of four of those last checkpoints (seeds 1 and 3 with the kinds
+  alike, 0 and 3 weighted), 67 stood on both feet for their last 100 steps
+  (the physics asked) while the learner kept firing a side engine, which
+  keeps the lander awake, so the +100 for coming to rest is never paid. Three
+  scratch changes aimed at them, each on two training seeds and 400,000
+  steps, missed the bar: an extra cost of 1 point for an engine fired with
+  both feet on the ground (the physics asked, as in :mod:`lunarlab.contacts`)
+  took the kinds-weighted seeds 0 and 3 from 88 and 88 to 70 and 84 (hovers
+  28 and 18 to 13 and 13; several of the rest hop on the main engine
+  instead); advantage learning (the TD target minus 0.5 times the target
+  network's gap to its best action), kinds alike, gave seeds 1 and 3 88 and
+  103 against 66 and 134; temporally extended exploration (epsilon 0.02,
+  each random action held for a Zipf(2) number of steps up to 100) gave
+  seeds 0 and 3 85 and 94 against 88 and 88 with the same kinds.
+
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one
 of 1,000,000 took 9-14, before the rows held the gate's flights.
@@ -95,6 +129,7 @@ from torch import nn
 
 import lunarlab  # noqa: F401  (one torch thread)
 from lunarlab import agents, gate
+from lunarlab.contacts import replay_contacts
 from lunarlab.dqn import DQNConfig, NStepWriter, ReplayBuffer, double_dqn_target, load_expert
 from lunarlab.envs import (MAX_STEPS, N_ACTIONS, OBS_DIM, ROBUSTNESS_SUITE, TRAIN_SEED_LIMIT, check_seeds_allowed,
                            check_training_seed, dev_seeds, eval_seeds_locked, make_env)
@@ -221,6 +256,7 @@ class FineTune:
     crash_cost: float = 0.0       # extra points lost in training when a flight crashes (the env's own -100 stays)
     average: float = 0.0          # > 0: checkpoints are an average of the online net's weights (EMA, this rate a step)
     decay: bool = False           # the step size falls linearly from lr to 0 over the run
+    kinds: tuple | None = None    # weights of the kinds of condition (CONDITION_KINDS' order); None: all alike
     n_envs: int = DQNConfig.n_envs
     n_step: int = DQNConfig.n_step
     gamma: float = DQNConfig.gamma
@@ -240,6 +276,11 @@ class FineTune:
             raise ValueError(f"FineTune.crash_cost={self.crash_cost!r}: a cost, finite and >= 0")
         if not 0 <= self.average < 1:
             raise ValueError(f"FineTune.average={self.average!r}: an EMA rate in [0, 1) (0: no average)")
+        if self.kinds is not None and not (len(self.kinds) == len(CONDITION_KINDS)
+                                           and all(math.isfinite(w) and w >= 0 for w in self.kinds)
+                                           and sum(self.kinds) > 0):
+            raise ValueError(f"FineTune.kinds={self.kinds!r}: {len(CONDITION_KINDS)} weights >= 0, one per kind "
+                             f"{CONDITION_KINDS}, not all 0")
         if not 0 < self.every <= self.steps or self.steps % self.every or self.every % self.n_envs:
             raise ValueError(f"FineTune: steps ({self.steps}) must be a multiple of every ({self.every}), "
                              f"and every a positive multiple of the {self.n_envs} environments stepped together")
@@ -266,7 +307,11 @@ def fine_tune(expert: nn.Module, cfg: FineTune, checkpoint, progress: bool = Tru
     envs, inputs = [None] * cfg.n_envs, [Inputs(cfg.inputs) for _ in range(cfg.n_envs)]
 
     def new_episode(i: int) -> np.ndarray:
-        envs[i] = make_env(draw_condition(CONDITION_KINDS[rng.integers(len(CONDITION_KINDS))], rng))
+        if cfg.kinds is None:
+            kind = rng.integers(len(CONDITION_KINDS))
+        else:
+            kind = rng.choice(len(CONDITION_KINDS), p=np.asarray(cfg.kinds) / sum(cfg.kinds))
+        envs[i] = make_env(draw_condition(CONDITION_KINDS[kind], rng))
         return inputs[i].first(envs[i], envs[i].reset(seed=int(rng.integers(0, TRAIN_SEED_LIMIT)))[0])
 
     x = np.stack([new_episode(i) for i in range(cfg.n_envs)])
@@ -336,14 +381,26 @@ def gate_row(net: nn.Module, kind: str, start_gate: dict) -> dict:
             "gate accepts": shares["won"] >= SelfPlayConfig.gate_share}
 
 
+def hovered_on_a_wrong_flag(result, perturbation, last: int = 100) -> int:
+    """Of ``result``'s hovered flights, those that spent each of their last ``last`` steps with a leg on
+    the ground whose flag reads 0 (:mod:`lunarlab.contacts`: Gymnasium drops a foot's flag on a seam of
+    the ground), so the pilot saw a lander with a foot in the air."""
+    hovered = [e for e in result.episodes if e.outcome == "hovered"]
+    return sum(bool(replay_contacts(e, perturbation).groupby("step")["wrong"].any().iloc[-last:].all())
+               for e in hovered)
+
+
 def checkpoint_row(cfg: FineTune, step: int, net: nn.Module, refs: dict, minutes: float) -> dict:
     """One checkpoint against chapter 6's bar (:func:`lunarlab.verdicts.robustness_bar`) and its gate."""
     suite, nominal = scored(net, cfg.inputs, f"fine-tuned ({cfg.inputs})", refs["seeds"])
     bar = robustness_bar(suite, nominal, refs["start suite"], refs["start nominal"], refs["expert suite"])
     return {"inputs": cfg.inputs, "seed": cfg.seed, "crash cost": cfg.crash_cost, "average": cfg.average,
-            "decay": cfg.decay, "steps": step,
+            "decay": cfg.decay, "kinds": cfg.kinds, "steps": step,
             "minutes": round(minutes, 2),
             "suite failures": sum(r.failures for r in suite.values()),
+            "crashed": sum(r.crashed for r in suite.values()), "hovered": sum(r.hovered for r in suite.values()),
+            "hovered on a wrong leg flag": sum(hovered_on_a_wrong_flag(r, ROBUSTNESS_SUITE[c])
+                                               for c, r in suite.items()),
             "per condition": {c: r.failures for c, r in suite.items()},
             **{f"bar: {test}": row["measured"] for test, row in bar.iterrows()},
             "suite: won": round(gate.win_shares(compare(suite, refs["start suite"]).diff)["won"], 3),
@@ -398,13 +455,17 @@ def main() -> None:
     parser.add_argument("--average", type=float, default=0.0,
                         help="checkpoint a moving average of the weights, at this rate per gradient step (0: none)")
     parser.add_argument("--decay", action="store_true", help="the step size falls linearly to 0 over the run")
+    parser.add_argument("--kinds", type=float, nargs=len(CONDITION_KINDS), metavar="W",
+                        help=f"weights of the kinds of training condition, in the order {', '.join(CONDITION_KINDS)} "
+                             "(default: all alike)")
     parser.add_argument("--episodes", type=int, default=100, help="development seeds per condition")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args()
     try:
         configs = [FineTune(inputs=kind, seed=args.seed, steps=args.steps, every=args.every,
                             crash_cost=args.crash_cost, average=args.average,
-                            decay=args.decay) for kind in args.inputs]
+                            decay=args.decay, kinds=tuple(args.kinds) if args.kinds else None)
+                   for kind in args.inputs]
     except ValueError as e:
         parser.error(str(e))
     with eval_seeds_locked():

@@ -290,3 +290,40 @@ def test_rescue_planner_rows_fly_only_the_dev_seeds_they_are_given(reset_seeds):
     assert lines[1]["bar: at most"] == lines[1]["expert"] // 2 and lines[1]["override margin"] == 0.0
     used = {s for s in reset_seeds if s is not None}
     assert set(DEV_SEEDS[5:7]) <= used and not used & set(EVAL_SEEDS)
+
+
+def test_finetune_kinds_weights_the_training_conditions(reset_seeds, monkeypatch):
+    import torch
+    from lunarlab.nets import PolicyNet
+
+    bench = load_benchmark("finetune")
+    drawn = []
+    make_env = bench.make_env
+    monkeypatch.setattr(bench, "make_env", lambda p=None: drawn.append(p) or make_env(p))
+    torch.manual_seed(0)
+    cfg = bench.FineTune(steps=800, every=800, learning_starts=800, kinds=(0.0, 0.0, 0.0, 1.0))
+    bench.fine_tune(PolicyNet().eval(), cfg, lambda step, net: None, progress=False)
+    assert len(drawn) > 8 and all(p.push > 0 and p.wind_power == 0 and p.gravity == -10.0 for p in drawn)
+    for bad in ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0, 0.0), (1.0, -1.0, 1.0, 1.0), (1.0, float("nan"), 1.0, 1.0)):
+        with pytest.raises(ValueError, match="kinds"):
+            bench.FineTune(kinds=bad)
+
+
+def test_finetune_counts_the_hovered_flights_whose_leg_flag_was_wrong():
+    import numpy as np
+    from lunarlab.contacts import replay_contacts
+    from lunarlab.evaluate import from_episodes
+    from lunarlab.rollout import heuristic_policy, run_episode
+
+    bench = load_benchmark("finetune")
+    slid = run_episode(heuristic_policy, 8)          # training seed 8: a foot on a seam reads 0 for a long while
+    wrong = replay_contacts(slid).groupby("step")["wrong"].any().to_numpy()
+    run = np.flatnonzero(np.convolve(wrong, np.ones(50), "valid") == 50)[0]   # 50 wrong steps in a row start here
+    cut = run + 50                                   # the flight cut there, as if its time ran out: hovered
+    hovered = dataclasses.replace(slid, observations=slid.observations[:cut + 1], actions=slid.actions[:cut],
+                                  rewards=slid.rewards[:cut], terminated=False, truncated=True)
+    early = dataclasses.replace(hovered, observations=slid.observations[:run + 1], actions=slid.actions[:run],
+                                rewards=slid.rewards[:run])           # cut before it: a hover on true flags
+    result = from_episodes([hovered, early, slid], "heuristic", None)
+    assert [e.outcome for e in result.episodes] == ["hovered", "hovered", "landed"]
+    assert bench.hovered_on_a_wrong_flag(result, None, last=50) == 1

@@ -21,10 +21,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .envs import Perturbation, make_env
+from .envs import OBS_NAMES, Perturbation, make_env
 from .rollout import Episode
 
-LEGS = ("left", "right")
+LEGS = tuple(name.removesuffix(" leg") for name in OBS_NAMES[6:8])   # ("right", "left")
 
 
 def pieces_touched(env) -> tuple[int, int]:

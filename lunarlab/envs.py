@@ -31,7 +31,9 @@ ENV_ID = "LunarLander-v3"
 N_ACTIONS = 4
 OBS_DIM = 8
 ACTION_NAMES = ("noop", "left engine", "main engine", "right engine")
-OBS_NAMES = ("x", "y", "vx", "vy", "angle", "angular velocity", "left leg", "right leg")
+# The legs in the observation's order: Gymnasium builds legs[0] on the +x side (the right, as the
+# lander is drawn) and legs[1] on the -x side.
+OBS_NAMES = ("x", "y", "vx", "vy", "angle", "angular velocity", "right leg", "left leg")
 MAX_STEPS = 1000
 SOLVED_RETURN = 200.0
 

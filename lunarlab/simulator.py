@@ -54,8 +54,8 @@ _LEG_DOWN = _ll.LEG_DOWN / _ll.SCALE
 class Snapshot(NamedTuple):
     """The restorable state of one LunarLander episode (see the module docstring)."""
 
-    bodies: tuple        # per body (lander, left leg, right leg): (x, y, angle, vx, vy, omega)
-    contacts: tuple      # (left leg on the ground, right leg on the ground)
+    bodies: tuple        # per body (lander, right leg, left leg): (x, y, angle, vx, vy, omega)
+    contacts: tuple      # (right leg on the ground, left leg on the ground)
     game_over: bool
     prev_shaping: float | None
     wind_idx: int | None

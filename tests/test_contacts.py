@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lunarlab.contacts import pieces_touched, replay_contacts
+from lunarlab.contacts import LEGS, pieces_touched, replay_contacts
 from lunarlab.envs import Perturbation, make_env
 from lunarlab.rollout import heuristic_policy, run_episode
 
@@ -18,7 +18,7 @@ def test_replay_reads_the_observations_flags_and_the_physics(slid):
     record = replay_contacts(slid)
     assert len(record) == 2 * len(slid)
     assert list(record["step"][::2]) == list(range(1, len(slid) + 1))
-    flags = record.pivot(index="step", columns="leg", values="flag")[["left", "right"]].to_numpy()
+    flags = record.pivot(index="step", columns="leg", values="flag")[list(LEGS)].to_numpy()
     np.testing.assert_array_equal(flags, slid.observations[1:, 6:8] > 0)
     # the flight lands: at rest, both feet are on the ground in the physics
     assert slid.outcome == "landed"
@@ -64,5 +64,14 @@ def test_the_figure_marks_every_wrong_flag(slid):
     record = replay_contacts(slid)
     fig = plots.contact_flags(record, "seed 8")
     marks = [len(ax.lines[-1].get_xdata()) for ax in fig.axes]      # the last line of a row: its wrong flags
-    assert marks == [int(record[record["leg"] == leg]["wrong"].sum()) for leg in ("left", "right")]
-    assert fig.axes[0].get_ylabel() == "left leg"
+    assert marks == [int(record[record["leg"] == leg]["wrong"].sum()) for leg in LEGS]
+    assert fig.axes[0].get_ylabel() == "right leg"
+
+
+def test_the_first_leg_flag_is_the_leg_on_the_plus_x_side():
+    env = make_env()
+    env.reset(seed=0)
+    u = env.unwrapped
+    assert LEGS == ("right", "left")
+    assert u.legs[0].position.x > u.lander.position.x > u.legs[1].position.x
+    env.close()

@@ -103,6 +103,16 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   103 against 66 and 134; temporally extended exploration (epsilon 0.02,
   each random action held for a Zipf(2) number of steps up to 100) gave
   seeds 0 and 3 85 and 94 against 88 and 88 with the same kinds.
+* Two changes that need no more training, tried on those checkpoints on 22
+  December (scratch): averaging the Q-values of the four weighted seeds' last
+  checkpoints lost 67 suite flights (14 in wind, against 23-36 for the four
+  alone; 53 pushed, against 47-60), a majority vote of the same four 80, each
+  seed's four checkpoints averaged 73, 74, 73 and 85, all sixteen 78. Four
+  training runs are four times the issue's budget, and the one ensemble at 67
+  is within one training seed's swing. Doing nothing whenever both leg flags
+  read 1 (chapter 6 tries it on the expert) gave the weighted seeds 94, 74, 88
+  and 100 and the kinds-alike seeds 1 and 3 74 and 142: fewer hovers, more
+  crashes, as for the expert.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -115,12 +115,13 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   crashes, as for the expert.
 * A longer run inside the issue's 8 minutes, ``--steps 600000 --every 200000``
   with the same kinds (6.7 minutes a run, two at a time): the last checkpoints
-  of seeds 0 and 3 lost 98 and 68 suite flights (86-118 and 68-104 over their
-  three checkpoints), against 88 and 88 at 400,000 steps. Seed 3's last one
-  met every test of the bar but the failures (suite +20.5 [+10.9, +29.8]
-  against the start, +51.7 against the expert, nominal -2.3, 68 failures
-  against at most 67); the gate refused all six (0.20-0.40 of its flights
-  won).
+  of seeds 0 to 3 lost 98, 103, 99 and 68 suite flights (84-118 over the 12
+  checkpoints), against 88, 70, 93 and 88 at 400,000 steps: no better on the
+  whole, and the seeds ranked differently. Seed 3's last one met every test of
+  the bar but the failures (suite +20.5 [+10.9, +29.8] against the start,
+  +51.7 against the expert, nominal -2.3, 68 failures against at most 67) and
+  the gate refused it (0.20); the gate accepted seed 2's last two (0.637 and
+  0.642 of its flights won), which lost 87 and 99.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

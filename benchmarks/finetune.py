@@ -115,7 +115,7 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   crashes, as for the expert.
 * A longer run inside the issue's 8 minutes, ``--steps 600000 --every 200000``
   with the same kinds (6.7 minutes a run, two at a time): the last checkpoints
-  of seeds 0 to 3 lost 98, 103, 99 and 68 suite flights (84-118 over the 12
+  of seeds 0 to 3 lost 98, 103, 99 and 68 suite flights (68-118 over the 12
   checkpoints), against 88, 70, 93 and 88 at 400,000 steps: no better on the
   whole, and the seeds ranked differently. Seed 3's last one met every test of
   the bar but the failures (suite +20.5 [+10.9, +29.8] against the start,

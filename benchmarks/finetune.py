@@ -122,6 +122,19 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   +51.7 against the expert, nominal -2.3, 68 failures against at most 67) and
   the gate refused it (0.20); the gate accepted seed 2's last two (0.637 and
   0.642 of its flights won), which lost 87 and 99.
+* Chapter 6's stand-still rule, applied to the last checkpoints of the
+  kinds-weighted runs at 400,000 steps (scratch, 23 December; the runs
+  reproduced 88, 70, 93 and 88 suite failures): doing nothing once both leg
+  flags read 1 and the lander moves slower than 0.5 units/s and turns slower
+  than 0.25 rad/s gave 85, 59, 74 and 77 (hovers 28, 13, 23, 18 down to 25, 2,
+  4, 5); with at least one flag instead of both, 60, 62, 74 and 82. Seed 0's
+  hovers are mostly a lander standing still on the pad on one flag (a foot on
+  a seam of the ground, chapter 1) while it fires its two side engines in
+  turn, which only the one-flag rule catches. The two rules take the expert's
+  135 to 125 and 126 and the start's 110 to 100 and 102. Two of the four seeds
+  then lose at most 67 (the bar asks it of all three), and what the rule
+  leaves is crashes: 45-59 pushed and 10-14 in wind 15, against 46 pushed
+  flights that no change saved for the expert (``benchmarks/rescue.py``).
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -20,6 +20,12 @@ Read the count as a lower bound on what is recoverable, with two cautions:
 
 :func:`rescue_table` does this for every lost flight of a pilot on some seeds
 under each condition of a suite, cached on disk by the pilot's fingerprint.
+
+A rule is another change of actions, the same at every flight: :func:`engines_cut`
+makes a pilot do nothing wherever a test of the observation holds, such as
+:func:`both_flags` (both leg flags read 1) or :func:`standing_still` (and the
+lander has all but stopped). :func:`engines_cut_suite` scores a pilot with a
+rule of this module over a suite, cached like any agent's evaluation.
 """
 
 from __future__ import annotations
@@ -30,7 +36,10 @@ import numpy as np
 import pandas as pd
 from torch import nn
 
+from gymnasium.envs.box2d.lunar_lander import FPS, SCALE, VIEWPORT_H, VIEWPORT_W
+
 from .envs import N_ACTIONS, Perturbation
+from .evaluate import EvalResult
 from .rollout import Agent, run_episode, run_episodes, scores_of
 from .workers import parallel_map
 
@@ -134,3 +143,50 @@ def rescue_summary(table: pd.DataFrame, suite: Sequence[str]) -> pd.DataFrame:
     counts["not saved"] = counts["lost"] - counts["saved"]
     counts.loc["suite"] = counts.sum()
     return counts
+
+
+# ------------------------------------------------------------ a rule instead of a window
+
+def world_velocity(obs: np.ndarray) -> np.ndarray:
+    """An observation's velocity (x, y) in world units per second: the screen is 20 units wide."""
+    return np.asarray(obs)[..., 2:4] * FPS / np.array([VIEWPORT_W, VIEWPORT_H]) * SCALE * 2
+
+
+def both_flags(obs: np.ndarray) -> np.ndarray:
+    """Whether both leg flags read 1, per observation."""
+    return (obs[..., 6] == 1) & (obs[..., 7] == 1)
+
+
+def standing_still(obs: np.ndarray) -> np.ndarray:
+    """Both leg flags read 1, and the lander moves slower than 0.5 units/s and turns slower than 0.25 rad/s."""
+    speed = np.linalg.norm(world_velocity(obs), axis=-1)
+    spin = np.abs(obs[..., 5]) * FPS / 20             # the observation holds 20 x the spin / FPS
+    return both_flags(obs) & (speed < 0.5) & (spin < 0.25)
+
+
+def engines_cut(agent: Agent, where) -> Agent:
+    """``agent``, doing nothing in the states where ``where(obs)`` holds."""
+    def policy(obs):
+        scores = scores_of(agent, obs)
+        scores[where(obs)] = [1, 0, 0, 0]
+        return scores
+    return policy
+
+
+def engines_cut_suite(agent: nn.Module, where, name: str, seeds: Sequence[int],
+                      suite: Mapping[str, Perturbation]) -> dict[str, EvalResult]:
+    """``engines_cut(agent, where)`` on ``seeds`` under each condition of ``suite``, labelled
+    ``name``: returns and outcomes (no episodes), through the cached evaluation protocol of
+    :mod:`lunarlab.agents`, keyed by the agent's fingerprint and the source of ``where``, a
+    rule of this module."""
+    from . import agents
+    from .artifacts import cache_key, fingerprint
+
+    if getattr(where, "__module__", None) != __name__:
+        raise ValueError(f"{where!r} is not a rule of {__name__} (such as standing_still): "
+                         "its source would not be in the cache key")
+    spec = agents.AgentSpec(name.replace(" ", "-").replace(",", ""), name, "06-self-play",
+                            f"a pilot with its engines cut where {where.__name__}")
+    loaded = agents.LoadedAgent(spec=spec, policy=engines_cut(agent, where), cost=agents.TrainingCost(),
+                                fingerprint=f"{fingerprint(agent)}-{cache_key(where.__name__, {}, [where])}")
+    return dict(zip(suite, agents.evaluate_many([(loaded, seeds, p) for p in suite.values()])))

@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 import torch
 
-from lunarlab import rescue
+from lunarlab import agents, rescue
 from lunarlab.envs import DEV_SEEDS, ROBUSTNESS_SUITE
 from lunarlab.nets import PolicyNet
 from lunarlab.rollout import heuristic_policy, run_episode
@@ -77,3 +77,43 @@ def test_the_summary_counts_per_condition_and_in_total():
     assert list(room.index) == ["b", "c", "a", "suite"]
     assert room.loc["a"].tolist() == [2, 1, 1] and room.loc["c"].tolist() == [0, 0, 0]
     assert room.loc["suite"].tolist() == [3, 2, 1]
+
+
+def test_a_rule_reads_the_legs_and_the_speed_in_world_units():
+    obs = np.zeros((4, 8), np.float32)
+    obs[:, 6:8] = [[1, 1], [1, 0], [1, 1], [1, 1]]
+    obs[2, 2] = 0.6 / rescue.world_velocity(np.eye(8, dtype=np.float32)[2])[0]   # 0.6 units/s sideways
+    obs[3, 5] = 0.3 * 20 / rescue.FPS                                              # turning at 0.3 rad/s
+    assert rescue.both_flags(obs).tolist() == [True, False, True, True]
+    assert rescue.standing_still(obs).tolist() == [True, False, False, False]
+    assert np.isclose(np.linalg.norm(rescue.world_velocity(obs[2])), 0.6)
+
+
+def test_engines_cut_does_nothing_only_where_its_rule_holds():
+    def low(obs):                # below half the starting height: where the heuristic still fires
+        return obs[..., 1] < 0.7
+
+    own = run_episode(heuristic_policy, DEV_SEEDS[0])
+    cut = run_episode(rescue.engines_cut(heuristic_policy, low), DEV_SEEDS[0])
+    first = int(np.flatnonzero(low(own.observations))[0])
+    assert np.array_equal(cut.actions[:first], own.actions[:first])     # the same flight until the rule holds
+    assert (own.actions[low(own.observations[:-1])] != 0).any()
+    assert (cut.actions[low(cut.observations[:-1])] == 0).all()
+    assert (cut.actions[~low(cut.observations[:-1])] == [heuristic_policy(o[None]).argmax()
+                                                         for o in cut.observations[:-1][~low(cut.observations[:-1])]]).all()
+
+
+def test_a_cut_suite_is_cached_and_takes_only_this_modules_rules(tmp_path, monkeypatch):
+    monkeypatch.setenv("LUNARLAB_CACHE", str(tmp_path))
+    torch.manual_seed(0)
+    net = PolicyNet().eval()
+    suite = {"wind 15": WIND}
+    with pytest.raises(ValueError, match="not a rule of lunarlab.rescue"):
+        rescue.engines_cut_suite(net, lambda obs: obs[..., 6] == 1, "net", DEV_SEEDS[:2], suite)
+    result = rescue.engines_cut_suite(net, rescue.standing_still, "net, cut", DEV_SEEDS[:2], suite)["wind 15"]
+    assert result.name == "net, cut" and result.seeds == tuple(DEV_SEEDS[:2])
+    assert result.outcomes == tuple(e.outcome for e in (
+        run_episode(rescue.engines_cut(net, rescue.standing_still), s, perturbation=WIND) for s in DEV_SEEDS[:2]))
+    monkeypatch.setattr(agents, "evaluate", lambda *a, **k: pytest.fail("flown again"))
+    again = rescue.engines_cut_suite(net, rescue.standing_still, "net, cut", DEV_SEEDS[:2], suite)["wind 15"]
+    assert again.outcomes == result.outcomes and np.array_equal(again.returns, result.returns)

@@ -140,7 +140,7 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   drawn from 1.5 to 3 instead of 0.5 to 3, the last checkpoints lost 95 and 77
   suite flights (88 and 70 before), 97 and 80 with the one-flag stand-still
   rule; push 3 still crashed 33 and 34 times (36 and 34 before), and wind 15
-  crashed 30 and 17 times (13 and 10).
+  crashed 27 and 16 times (13 and 10).
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

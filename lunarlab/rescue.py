@@ -34,9 +34,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
-from torch import nn
-
 from gymnasium.envs.box2d.lunar_lander import FPS, SCALE, VIEWPORT_H, VIEWPORT_W
+from torch import nn
 
 from .envs import N_ACTIONS, Perturbation
 from .evaluate import EvalResult

@@ -141,6 +141,19 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   suite flights (88 and 70 before), 97 and 80 with the one-flag stand-still
   rule; push 3 still crashed 33 and 34 times (36 and 34 before), and wind 15
   crashed 27 and 16 times (13 and 10).
+* Nor does choosing the checkpoint on other flights, or the stand-still rule
+  in training (scratch, 23 December, kinds weighted, 400,000 steps, one
+  checkpoint every 100,000). With the one-flag stand-still rule at
+  evaluation, seeds 0 to 3 lost 59-78, 60-79, 74-87 and 76-87 suite flights
+  over their four checkpoints (the last ones 60, 62, 74 and 82, as above);
+  taking each seed's checkpoint with the fewest failures on 360 validation
+  flights (the gate's 60 seeds under the suite's six conditions) picks ones
+  that lose 59, 60, 78 and 76. Seeds 2 and 3 lose more than 67 at every
+  checkpoint: 17-22 pushed by 2 and 34-47 by 3, against 11-17 and 33-37 for
+  seeds 0 and 1. With the rule inside training as well (the learner does
+  nothing whenever it holds, so it never flies those states), seeds 0 and 1
+  lost 71-92 and 79-90 (92 and 83 at the last checkpoints): no hovers left,
+  but wind 15 crashed 19-24 times (10-15 without) and gravity -11.5 up to 13.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -148,9 +148,10 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   over their four checkpoints (the last ones 60, 62, 74 and 82, as above);
   taking each seed's checkpoint with the fewest failures on 360 validation
   flights (the gate's 60 seeds under the suite's six conditions) picks ones
-  that lose 59, 60, 78 and 76. Seeds 2 and 3 lose more than 67 at every
-  checkpoint: 12-22 pushed by 2 and 34-47 by 3, against 11-17 and 33-37 for
-  seeds 0 and 1. With the rule inside training as well (the learner does
+  that lose 59, 60, 78 and 76; the mean of each seed's four checkpoints'
+  Q-values, with the same rule, 59, 70, 69 and 84. Seeds 2 and 3 lose more
+  than 67 at every checkpoint: 12-22 pushed by 2 and 34-47 by 3, against
+  11-17 and 33-37 for seeds 0 and 1. With the rule inside training as well (the learner does
   nothing whenever it holds, so it never flies those states), seeds 0 and 1
   lost 71-92 and 79-90 (92 and 83 at the last checkpoints): no hovers left,
   but wind 15 crashed 15-24 times (5-14 without) and gravity -11.5 up to 13.

@@ -98,9 +98,9 @@ def test_engines_cut_does_nothing_only_where_its_rule_holds():
     first = int(np.flatnonzero(low(own.observations))[0])
     assert np.array_equal(cut.actions[:first], own.actions[:first])     # the same flight until the rule holds
     assert (own.actions[low(own.observations[:-1])] != 0).any()
-    assert (cut.actions[low(cut.observations[:-1])] == 0).all()
-    assert (cut.actions[~low(cut.observations[:-1])] == [heuristic_policy(o[None]).argmax()
-                                                         for o in cut.observations[:-1][~low(cut.observations[:-1])]]).all()
+    held = low(cut.observations[:-1])                                   # the states each action was taken in
+    assert (cut.actions[held] == 0).all()
+    assert (cut.actions[~held] == heuristic_policy(cut.observations[:-1][~held]).argmax(1)).all()
 
 
 def test_a_cut_suite_is_cached_and_takes_only_this_modules_rules(tmp_path, monkeypatch):

@@ -155,6 +155,18 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   nothing whenever it holds, so it never flies those states), seeds 0 and 1
   lost 71-92 and 79-90 (92 and 83 at the last checkpoints): no hovers left,
   but wind 15 crashed 15-24 times (5-14 without) and gravity -11.5 up to 13.
+* Three changes aimed at the seeds that stay above 67 (scratch, 24 December,
+  kinds weighted, 400,000 steps, seeds 2 and 3, scored with the one-flag
+  stand-still rule; without a change their four checkpoints lost 87, 77, 78,
+  74 and 76, 87, 87, 82, which the scratch loop reproduced), each worse or no
+  better: replaying failures (the last 100 transitions of every crashed
+  training flight kept in a second buffer, a quarter of each batch drawn from
+  it) 97, 92, 119, 107 and 92, 127, 124, 121, with wind 10 crashes up to 17
+  and wind 15 up to 49; a wider wind in training (wind 0-13, turbulence 0-1.3,
+  so wind 15 with turbulence 1.5 stays outside) 85, 81, 75, 87 and 93, 82,
+  79, 68; a replay buffer of 400,000, which keeps every transition of the run,
+  77 and 87 at 200,000 steps as before, then 84, 82 and 91, 92. Across them
+  seed 3 crashed 35-50 times under push 3, seed 2 32-37.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -167,6 +167,11 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   79, 68; a replay buffer of 400,000, which keeps every transition of the run,
   77 and 87 at 200,000 steps as before, then 84, 82 and 91, 92. Across them
   seed 3 crashed 35-50 times under push 3, seed 2 32-37.
+* Nor does the stand-still rule open the gate (scratch, 24 December): the
+  kinds-weighted seeds' last checkpoints win 35, 26, 24 and 35% of the gate's
+  240 flights against the start, and 35, 26, 24 and 34% with the one-flag
+  rule, losing 23-33% of them by more than 5 points. The expert itself wins
+  54% (chapter 6 shows it).
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -172,6 +172,14 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   240 flights against the start, and 35, 26, 24 and 34% with the one-flag
   rule, losing 23-33% of them by more than 5 points. The expert itself wins
   54% (chapter 6 shows it).
+* Knowing the wind does not save the flights seeds 2 and 3 lose (24
+  December, ``--inputs oracle`` with the same kinds, ``--average 1e-4
+  --decay``, 400,000 steps, 5.0-5.2 minutes a run, two at a time): their
+  checkpoints lost 87, 99, 100, 87 and 94, 117, 121, 115 suite flights,
+  against 93 and 88 at the last checkpoints seeing the observation alone.
+  Wind 15 crashed 25-31 and 22-38 times (10-25 for those seeds seeing the
+  observation alone): the wind it is told of lies outside what training
+  showed it, as the wind itself does. The gate refused all eight (0.15-0.52).
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

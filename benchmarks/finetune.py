@@ -180,6 +180,36 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   Wind 15 crashed 25-31 and 22-38 times (10-25 for those seeds seeing the
   observation alone): the wind it is told of lies outside what training
   showed it, as the wind itself does. The gate refused all eight (0.15-0.52).
+* Four more changes aimed at seeds 2 and 3 (scratch, 24 December, kinds
+  weighted, ``--average 1e-4 --decay``, 400,000 steps, scored with the
+  one-flag stand-still rule; without a change 87, 77, 78, 74 and 76, 87, 87,
+  82), none a help: hidden layers of 256 units instead of 128 (the
+  new units start with zero outgoing weights, so the run still starts as the
+  expert; 7.3-8.0 minutes a run) 73, 82, 76, 76 and 83, 103, 87, 89; half the
+  step size (5e-5) 75, 75, 68, 69 and 91, 83, 87, 89; epsilon 0.01 instead of
+  0.05 72, 73, 74, 71 and 73, 73, 73, 83, and on seeds 0 and 1 76, 81, 82, 71
+  and 89, 79, 68, 72, so the four last checkpoints lost 71, 72, 71 and 83
+  against 60, 62, 74 and 82: a reshuffle; a cost at each touchdown (whenever
+  a leg flag rises from none: 5 times the sideways speed in units/s plus 4
+  times the tilt in radians) 126, 85, 84, 80 and 88, 107, 84, 76, with wind
+  15 down to 13 and 5 crashes at the last checkpoints and pushed flights up
+  (19-26 crashed by push 2, 39-53 by push 3). Over the 20 runs of this recipe
+  and its changes scored this way (23-24 December) no last checkpoint lost
+  fewer than 60, and only the two of seeds 0 and 1 above lost 67 or fewer.
+* What the learners lose (scratch, 24 December; the four seeds' last
+  checkpoints of the kinds-weighted runs, with the one-flag rule: 60, 62, 74
+  and 82). In wind 15 and the two pushes, 45 flights are lost by all four
+  and by the expert (32 pushed by 3, 10 by 2, 3 in wind 15), which leaves
+  each seed 22 more under the bar. The rest differ from seed to seed: of the
+  flights in wind 15 that any of the four lost, 18 were lost by one of them
+  only. Seeds 2 and 3 lose more pushed flights off the screen (push 2: 15
+  and 16 against 8 and 8 for seeds 0 and 1; push 3: seed 3 39, the others
+  20-27). In wind 15, 47 of the four's 50 crashes came after a leg had
+  touched (a median 7.5-18 steps later), sliding sideways at a median 2.4-2.7
+  units/s at the first touch, against 1.2-1.4 for the flights that landed.
+  Gymnasium stops the wind and the turbulence while a leg touches, so a
+  likely reading (not measured) is a lander still leaning into a wind that
+  has stopped.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -207,9 +207,11 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   20-27). In wind 15, 47 of the four's 50 crashes came after a leg had
   touched (a median 7.5-18 steps later), sliding sideways at a median 2.4-2.7
   units/s at the first touch, against 1.2-1.4 for the flights that landed.
-  Gymnasium stops the wind and the turbulence while a leg touches, so a
-  likely reading (not measured) is a lander still leaning into a wind that
-  has stopped.
+  The slide is not what ends them: in the 8 steps after the touch the
+  sideways speed fell on crashed and landed flights alike (a median 0.1-0.4
+  units/s). What sets the crashes apart is the tilt at the touch (a median
+  0.21-0.52 rad, against 0.09-0.15) and the main engine after it (a median
+  35-88% of those 8 steps, against 12-38%).
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

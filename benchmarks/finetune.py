@@ -195,7 +195,7 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   15 down to 13 and 5 crashes at the last checkpoints and pushed flights up
   (19-26 crashed by push 2, 39-53 by push 3); the tilt part alone (20 times
   the tilt in radians at each touchdown) 92, 82, 92, 88 and 88, 99, 87, 80,
-  with wind 15 at 15-26 and 11-18 crashes. Over the 20 runs of this recipe
+  with wind 15 at 15-26 and 11-18 crashes. Over the 22 runs of this recipe
   and its changes scored this way (23-24 December) no last checkpoint lost
   fewer than 60, and only the two of seeds 0 and 1 above lost 67 or fewer.
 * What the learners lose (scratch, 24 December; the four seeds' last

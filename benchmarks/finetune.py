@@ -180,7 +180,7 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   Wind 15 crashed 25-31 and 22-38 times (10-25 for those seeds seeing the
   observation alone): the wind it is told of lies outside what training
   showed it, as the wind itself does. The gate refused all eight (0.15-0.52).
-* Four more changes aimed at seeds 2 and 3 (scratch, 24 December, kinds
+* Five more changes aimed at seeds 2 and 3 (scratch, 24 December, kinds
   weighted, ``--average 1e-4 --decay``, 400,000 steps, scored with the
   one-flag stand-still rule; without a change 87, 77, 78, 74 and 76, 87, 87,
   82), none a help: hidden layers of 256 units instead of 128 (the
@@ -197,7 +197,8 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   the tilt in radians at each touchdown) 92, 82, 92, 88 and 88, 99, 87, 80,
   with wind 15 at 15-26 and 11-18 crashes. Over the 22 runs of this recipe
   and its changes scored this way (23-24 December) no last checkpoint lost
-  fewer than 60, and only the two of seeds 0 and 1 above lost 67 or fewer.
+  fewer than 60, and only two lost 67 or fewer: seeds 0 and 1 without a
+  change (60 and 62).
 * What the learners lose (scratch, 24 December; the four seeds' last
   checkpoints of the kinds-weighted runs, with the one-flag rule: 60, 62, 74
   and 82). In wind 15 and the two pushes, 45 flights are lost by all four

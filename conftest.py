@@ -5,6 +5,8 @@ collector also hands every chapter listed in ``_toc.yml`` to nbval, reading
 it with jupytext, so the chapters are run in place (their kernel starts in
 ``book/``, as in the book build). This relies on nbval's ``IPyNbFile``
 reading the notebook with ``nbformat.read`` (nbval 0.11, pinned).
+
+Every kernel the tests start talks over IPC sockets (:mod:`lunarlab.kernels`).
 """
 
 from pathlib import Path
@@ -13,6 +15,7 @@ import jupytext
 import nbval.plugin
 from nbval.plugin import IPyNbFile
 
+from lunarlab import kernels
 from lunarlab.book import chapters
 
 
@@ -27,6 +30,10 @@ class MystNotebook(IPyNbFile):
 
 
 _CHAPTERS = {p.resolve() for p in chapters()}
+
+
+def pytest_configure(config):
+    kernels.use_ipc()  # nbval's and the tests' kernels: no TCP port race with the processes beside
 
 
 def pytest_collect_file(file_path: Path, parent):

@@ -19,6 +19,7 @@ import time
 import jupytext
 from nbclient import NotebookClient
 
+from lunarlab import kernels
 from lunarlab.book import ROOT, chapters
 
 
@@ -26,6 +27,7 @@ def run(path, cache: str) -> float:
     nb = jupytext.read(path, fmt="md:myst")
     os.environ["LUNARLAB_CACHE"] = cache  # inherited by the kernel
     os.environ["LUNARLAB_PROGRESS"] = "0"  # as in the book build
+    kernels.use_ipc()
     start = time.perf_counter()
     NotebookClient(nb, timeout=3600, kernel_name="python3",
                    resources={"metadata": {"path": str(path.parent)}}).execute()

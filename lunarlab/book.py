@@ -255,8 +255,11 @@ def build_html(jobs: int = 1, root: Path = ROOT) -> bool:
 
     from jupyter_book.sphinx import build_sphinx
 
+    from . import kernels
+
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
+    kernels.use_ipc()  # reader processes start kernels side by side: no TCP port race between them
     # sphinx-external-toc looks at every object in memory, torch's deprecated alias included
     warnings.filterwarnings("ignore", message=r"`torch\.distributed\.reduce_op` is deprecated", category=FutureWarning)
     result = build_sphinx(root, root / "_build" / "html", use_external_toc=True, noconfig=True,

@@ -170,6 +170,8 @@ def grade(path: Path, timeout: int = 1800) -> Grade:
     from nbclient import NotebookClient
     from nbclient.exceptions import CellTimeoutError, DeadKernelError
 
+    from . import kernels
+
     path = Path(path).resolve()
     nb, chapter = load_chapter(path)
     exercises = find_exercises(nb)
@@ -178,6 +180,7 @@ def grade(path: Path, timeout: int = 1800) -> Grade:
             if cell.cell_type == "code":
                 cell.outputs, cell.execution_count = [], None
         os.environ.setdefault("LUNARLAB_PROGRESS", "0")  # no progress bars in outputs nobody reads
+        kernels.use_ipc()  # graded side by side (the tests do): no TCP port race between kernels
         client = NotebookClient(nb, timeout=timeout, kernel_name="python3", allow_errors=True,
                                 resources={"metadata": {"path": str(path.parent)}})
         try:

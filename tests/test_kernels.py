@@ -36,3 +36,18 @@ def test_kernels_talk_over_ipc_in_the_private_folder_and_leave_nothing(tmp_path)
     assert {s["cwd"] for s in seen.values()} == {str(tmp_path)}
     assert list(tmp_path.iterdir()) == []  # no socket files beside the notebook
     assert list(folder.iterdir()) == []  # each kernel's sockets removed when it shut down
+
+
+def test_kernels_stay_on_tcp_where_a_socket_path_would_be_too_long(tmp_path, monkeypatch):
+    from jupyter_client.provisioning.local_provisioner import LocalProvisioner
+
+    launch = LocalProvisioner.pre_launch
+    long = tmp_path / ("x" * 90)
+    long.mkdir()
+    monkeypatch.setattr(kernels, "_decided", False)
+    monkeypatch.setattr(kernels, "_folder", None)
+    monkeypatch.setattr(kernels.tempfile, "tempdir", str(long))
+    assert kernels.use_ipc() is None
+    assert kernels.use_ipc() is None and kernels._decided
+    assert LocalProvisioner.pre_launch is launch  # not wrapped again
+    assert list(long.iterdir()) == []             # the folder it tried is gone

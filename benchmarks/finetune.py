@@ -215,6 +215,10 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   units/s). What sets the crashes apart is the tilt at the touch (a median
   0.21-0.52 rad, against 0.09-0.15) and the main engine after it (a median
   35-88% of those 8 steps, against 12-38%).
+* Twice the gradient steps (one every 2 env steps instead of 4; scratch, 24
+  December, the same recipe, seeds 2 and 3): 74, 65, 82, 92 and 93, 96, 93,
+  84 suite flights lost, against 87, 77, 78, 74 and 76, 87, 87, 82 without
+  it, and 10.5 minutes a run, over the issue's 8.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -219,6 +219,17 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   December, the same recipe, seeds 2 and 3): 74, 65, 82, 92 and 93, 96, 93,
   84 suite flights lost, against 87, 77, 78, 74 and 76, 87, 87, 82 without
   it, and 10.5 minutes a run, over the issue's 8.
+* Ensembles across training seeds, with the one-flag stand-still rule
+  (scratch, 24 December; the Q-values of the kinds-weighted runs' checkpoints
+  averaged, no more training). The six pairs of the four seeds' last
+  checkpoints lost 57, 67, 57, 68, 65 and 67 suite flights (each alone: 60,
+  62, 74 and 82), all four together 62: a pair misses 67 once in six, a
+  single run twice in four. But a pair is two runs, 11 minutes against the
+  issue's 8, and the pairs of the same runs' checkpoints at 200,000 steps
+  (two halves of that budget) lost 70-86. And the gate refuses them as it
+  refuses one run: against the start they win 28-34% of its 240 flights
+  (pairs 0+1 and 0+2: 30 and 28%; all four 34%; seed 0 alone 35%), with a
+  median difference of -1.6 to -2.4 points and a mean of +7.5 to +10.7.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -230,6 +230,14 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   refuses one run: against the start they win 28-34% of its 240 flights
   (pairs 0+1 and 0+2: 30 and 28%; all four 34%; seed 0 alone 35%), with a
   median difference of -1.6 to -2.4 points and a mean of +7.5 to +10.7.
+  Where the near-ties go (:func:`lunarlab.gate.near_tie_costs`, the four
+  runs' last checkpoints without the rule, on the 126-152 pairs each where
+  both flights land within 5 points): 0.65-1.75 points a pair lost, the
+  main engine costing 1.9-3.9 points more and the legs touching 13-22 steps
+  later than the start's, with 0.7-1.7 points won back on distance. They come
+  down slower on every flight, which pays in a rough wind and costs fuel in
+  a calm one; the expert, against the same start, touches 3 steps sooner and
+  wins 0.4 points a pair.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

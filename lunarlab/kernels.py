@@ -5,6 +5,8 @@ again; the kernel binds them only once it has started, a second or more later. A
 that binds or connects a socket in between can take one of those ports, and the kernel then
 dies with ``ZMQError: Address already in use`` (papermill#511, ipykernel#412). ``make test``
 executes several chapters side by side, and CI failed on this once (stop 46).
+``benchmarks/kernel_starts.py`` measures it: of 900 kernels started six at a time (three runs), 2
+died so over TCP (2, 0 and 0 of 300), none of 900 over IPC.
 
 :func:`use_ipc` makes every kernel this process starts from then on (myst-nb's, nbval's,
 nbclient's: they all launch through jupyter_client's ``LocalProvisioner``) use the IPC

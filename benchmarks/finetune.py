@@ -238,6 +238,13 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   down slower on every flight, which pays in a rough wind and costs fuel in
   a calm one; the expert, against the same start, touches 3 steps sooner and
   wins 0.4 points a pair.
+* Making the main engine cost twice the env's 0.3 a step in training, to
+  make slow descents dear (scratch, 24 December, same recipe, seeds 0 and 1):
+  88, 89, 79, 81 and 100, 83, 68, 74 suite flights lost with the rule
+  (60 and 62 at the last checkpoints without it). The gate's share moved on
+  one seed only: 26 and 47% won (35 and 30% without it), seed 1's
+  near-ties now touching 7 steps later and even (+0.13 a pair), seed 0's
+  still 17 steps later (-1.37).
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -242,7 +242,7 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   make slow descents dear (scratch, 24 December, same recipe, seeds 0 and 1):
   88, 89, 79, 81 and 100, 83, 68, 74 suite flights lost with the rule
   (60 and 62 at the last checkpoints without it). The gate's share moved on
-  one seed only: 26 and 47% won (35 and 30% without it), seed 1's
+  one seed only: 26 and 47% won (35 and 26% without it), seed 1's
   near-ties now touching 7 steps later and even (+0.13 a pair), seed 0's
   still 17 steps later (-1.37).
 

@@ -27,7 +27,6 @@ def run(path, cache: str) -> float:
     nb = jupytext.read(path, fmt="md:myst")
     os.environ["LUNARLAB_CACHE"] = cache  # inherited by the kernel
     os.environ["LUNARLAB_PROGRESS"] = "0"  # as in the book build
-    kernels.use_ipc()
     start = time.perf_counter()
     NotebookClient(nb, timeout=3600, kernel_name="python3",
                    resources={"metadata": {"path": str(path.parent)}}).execute()
@@ -40,6 +39,7 @@ def main() -> None:
     args = parser.parse_args()
     cache = args.cache or tempfile.mkdtemp(prefix="lunarlab-bench-")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    kernels.use_ipc()
     rows = []
     for path in chapters():
         cold = run(path, cache)

@@ -307,10 +307,10 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   seed 0 at 54% of the gate and +17.6 against the start, and seeds 2 and 3 at
   87 and 79 failures, and it is one of 20 cells, chosen on the same
   flights it is scored on, at the edge of both tests (67 of at most 67
-  failures). On fresh development seeds it does not hold (scratch: the
+  failures). On fresh development seeds it does not hold (``--first-seed 100``: the
   suite on ``dev_seeds(100, start=100)``, the gate's conditions on
   ``dev_seeds(60, start=100)``, where the expert loses 140 and the bar allows
-  70): seed 1 at ``m = 2, h = 0.25`` loses 72 flights and wins 50% of the
+  70; the benchmark reproduces seed 1's two cells, 4.6 minutes): seed 1 at ``m = 2, h = 0.25`` loses 72 flights and wins 50% of the
   gate (78 and 28% without the margin), seeds 0, 2 and 3 lose 81, 84 and 100
   (86, 76, 94 without) and win 45-50%. There the margin still lifts the
   gate's share, by 14 to 23 points, and moves the failures by -6 to +8; and
@@ -322,6 +322,23 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   3 to 11 points of the nominal score. So the gate gives way to a margin;
   what stops the recipe is the failures, on every training seed once the
   seeds scored are fresh.
+* Learning from rescued flights trades the other way (scratch, 24 December,
+  the same recipe, seeds 0 and 1, 4.8 minutes a run, two at a time): each
+  training flight that crashed was replayed, as :func:`lunarlab.rescue.rescue`
+  replays one, with up to 16 random windows of one fixed action and the greedy
+  learner flying on after the window, and the first window that landed was
+  written into the replay buffer from its start, as real transitions of a
+  flight that came to rest (100,000 env steps of replays at most, a quarter of
+  the run's). Of 142 and 131 crashed training flights 47 and 46 were saved
+  (push: 30 of 120 and 28 of 110; wind: 14 of 19 and 14 of 16) before the cap
+  was reached at 300,000 and 400,000 steps. The last checkpoints, with the
+  one-flag stand-still rule, lost 97 and 94 suite flights (60 and 62 without
+  the replays; wind 15: 30 and 28, against 13 and 13) and won 58 and 47% of
+  the gate's flights (35 and 26%; nominal ones 63 and 38%, against 12%), 79
+  and 70% with the margin ``m = 2, h = 0.25`` (113 and 93 failures). So the
+  landings a lucky window found teach the learner to come down sooner and
+  cheaper, which wins the calm near-ties and crashes in the rough wind: the
+  same trade between the gate and the failures as the margin's, steeper.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one
@@ -615,22 +632,31 @@ def fine_tune(expert: nn.Module, cfg: FineTune, checkpoint, progress: bool = Tru
 
 # ------------------------------------------------------------------ the rows
 
-def references(episodes: int) -> dict:
-    """What every checkpoint is held against, on ``dev_seeds(episodes)``: the expert's suite, and
-    chapter 6's start (the DAgger student) over the suite, in nominal physics and on the gate's flights."""
+def gate_seeds(first: int = 0) -> list[int]:
+    """The gate's paired seeds: chapter 6's own (``GATE_SEEDS``), or with ``first`` > 0 as many
+    development seeds from the ``first``-th one, for a check on flights the tuning did not see."""
+    return list(GATE_SEEDS) if first == 0 else dev_seeds(len(GATE_SEEDS), start=first)
+
+
+def references(episodes: int, first: int = 0) -> dict:
+    """What every checkpoint is held against, on ``dev_seeds(episodes, start=first)``: the expert's
+    suite, and chapter 6's start (the DAgger student) over the suite, in nominal physics and on the
+    gate's flights (:func:`gate_seeds`)."""
     expert, _ = load_expert(progress=False)
     start = agents.load("dagger", progress=False).policy
-    seeds = dev_seeds(episodes)
-    return {"expert": expert, "seeds": seeds, "expert suite": evaluate_suite(expert, "expert", seeds),
+    seeds, paired = dev_seeds(episodes, start=first), gate_seeds(first)
+    return {"expert": expert, "seeds": seeds, "gate seeds": paired,
+            "expert suite": evaluate_suite(expert, "expert", seeds),
             "start suite": evaluate_suite(start, "DAgger", seeds), "start nominal": evaluate(start, "DAgger", seeds),
-            "start gate": {kind: r[0] for kind, r in gate.gate_returns(start, []).items()}}
+            "start gate": {kind: r[0] for kind, r in gate.gate_returns(start, [], paired).items()}}
 
 
-def gate_row(net: nn.Module, kind: str, start_gate: dict, pilot: Pilot = Pilot()) -> dict:
+def gate_row(net: nn.Module, kind: str, start_gate: dict, pilot: Pilot = Pilot(),
+             seeds: list[int] = GATE_SEEDS) -> dict:
     """Chapter 6's gate for ``net`` against the start: its paired wins on the gate's seeds, once per
     kind of training condition (240 pairs, :func:`lunarlab.gate.gate_flights`'s flights)."""
     diff = np.concatenate([[sum(e.rewards.tolist(), 0.0) for e in
-                            fly(net, kind, GATE_SEEDS, gate.gate_conditions(k), pilot)] - start_gate[k]
+                            fly(net, kind, seeds, gate.gate_conditions(k), pilot)] - start_gate[k]
                            for k in CONDITION_KINDS])
     shares = gate.win_shares(diff)
     decided = (f"won by > {gate.NEAR_TIE:g}", f"lost by > {gate.NEAR_TIE:g}")
@@ -664,7 +690,7 @@ def checkpoint_row(cfg: FineTune, step: int, net: nn.Module, refs: dict, minutes
             **{f"bar: {test}": row["measured"] for test, row in bar.iterrows()},
             "suite: won": round(gate.win_shares(compare(suite, refs["start suite"]).diff)["won"], 3),
             "nominal": round(nominal.mean, 1), "bar met": bool(bar["met"].all()),
-            "bar rows met": int(bar["met"].sum()), **gate_row(net, cfg.inputs, refs["start gate"], pilot)}
+            "bar rows met": int(bar["met"].sum()), **gate_row(net, cfg.inputs, refs["start gate"], pilot, refs["gate seeds"])}
 
 
 def summary_row(rows: list[dict], expert_failures: int) -> dict:
@@ -682,10 +708,10 @@ def summary_row(rows: list[dict], expert_failures: int) -> dict:
 
 
 def run(configs: list[FineTune], episodes: int = 100, progress: bool = True,
-        pilots: tuple[Pilot, ...] = (Pilot(),)) -> list[dict]:
-    """Every run of ``configs``, each checkpoint scored on ``dev_seeds(episodes)`` once per pilot;
-    prints and returns the summary rows (one per run and pilot)."""
-    refs = references(episodes)
+        pilots: tuple[Pilot, ...] = (Pilot(),), first: int = 0) -> list[dict]:
+    """Every run of ``configs``, each checkpoint scored on ``dev_seeds(episodes, start=first)`` once
+    per pilot; prints and returns the summary rows (one per run and pilot)."""
+    refs = references(episodes, first)
     expert_failures = sum(r.failures for r in refs["expert suite"].values())
     for name in ("expert", "start"):
         suite = refs[f"{name} suite"]
@@ -736,6 +762,9 @@ def main() -> None:
     parser.add_argument("--still", action="store_true",
                         help="every pilot does nothing once standing still on at least one leg flag")
     parser.add_argument("--episodes", type=int, default=100, help="development seeds per condition")
+    parser.add_argument("--first-seed", type=int, default=0, metavar="F",
+                        help="score on the development seeds from the F-th one, the gate too (0: the "
+                             "benchmark's rows and the gate's own seeds; 100: seeds the tuning never saw)")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args()
     try:
@@ -744,10 +773,12 @@ def main() -> None:
                             decay=args.decay, kinds=tuple(args.kinds) if args.kinds else None)
                    for kind in args.inputs]
         pilots = tuple(dict.fromkeys(Pilot(m, h, still=args.still) for m, h in args.margins))
+        dev_seeds(args.episodes, start=args.first_seed)
+        gate_seeds(args.first_seed)
     except ValueError as e:
         parser.error(str(e))
     with eval_seeds_locked():
-        run(configs, args.episodes, args.progress, pilots)
+        run(configs, args.episodes, args.progress, pilots, args.first_seed)
 
 
 if __name__ == "__main__":

@@ -370,3 +370,19 @@ def test_finetune_pilot_lowers_the_main_engine_only_high_in_the_air_and_stands_s
     import argparse
     with pytest.raises(argparse.ArgumentTypeError, match="pair M,H"):
         bench.margin_pair("2")
+
+
+def test_finetune_first_seed_moves_the_suite_and_the_gate_onto_fresh_development_seeds():
+    from lunarlab.envs import dev_seeds
+    from lunarlab.selfplay import GATE_SEEDS
+
+    bench = load_benchmark("finetune")
+    assert bench.gate_seeds() == list(GATE_SEEDS)                     # the benchmark's rows: chapter 6's gate
+    fresh = bench.gate_seeds(100)
+    assert fresh == dev_seeds(len(GATE_SEEDS), start=100) and not set(fresh) & set(dev_seeds(100))
+    with pytest.raises(ValueError, match="development seeds"):
+        bench.gate_seeds(990)
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, str(bench.__file__), "--first-seed", "950"], capture_output=True, text=True)
+    assert out.returncode == 2 and "start=950" in out.stderr                   # refused before anything trains

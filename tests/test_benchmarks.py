@@ -180,7 +180,7 @@ def test_finetune_flies_like_run_episodes_and_trains_on_dev_seeds_only(reset_see
     assert all(np.array_equal(a.actions, b.actions) and a.ret == b.ret for a, b in zip(ours, theirs))
     with pytest.raises(ValueError, match="one perturbation per seed"):
         bench.fly(expert, "none", seeds, conditions[:2])
-    refs = {"seeds": seeds, "expert suite": evaluate_suite(expert, "expert", seeds),
+    refs = {"seeds": seeds, "gate seeds": bench.gate_seeds(), "expert suite": evaluate_suite(expert, "expert", seeds),
             "start suite": evaluate_suite(expert, "start", seeds), "start nominal": evaluate(expert, "start", seeds),
             "start gate": {kind: r[0] for kind, r in gate.gate_returns(expert, []).items()}}
     same = bench.checkpoint_row(bench.FineTune(), 0, expert, refs, 0.0)    # the start against itself

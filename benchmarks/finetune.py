@@ -339,6 +339,16 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   landings a lucky window found teach the learner to come down sooner and
   cheaper, which wins the calm near-ties and crashes in the rough wind: the
   same trade between the gate and the failures as the margin's, steeper.
+* Nor does an ensemble trained on one stream of experience (scratch, 24
+  December, the same recipe, seeds 0 and 1): two Q-networks, both starting as
+  the expert, each drawing its own minibatches from the shared buffer against
+  its own target network, the lander flying the argmax of their mean. Their
+  moving averages' mean at 400,000 steps lost 76 and 80 suite flights with the
+  one-flag stand-still rule (60 and 62 for the single runs; wind 15: 21 and
+  19, against 13 and 13) and won 23 and 20% of the gate's flights. Twice the
+  gradient steps cost twice the time: 9.5 minutes a run, two at a time, over
+  the issue's 8. The pairs of separate runs above (57-68) had differed in
+  their data as well; two networks fed the same data do not.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -237,7 +237,14 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   later than the start's, with 0.7-1.7 points won back on distance. They come
   down slower on every flight, which pays in a rough wind and costs fuel in
   a calm one; the expert, against the same start, touches 3 steps sooner and
-  wins 0.4 points a pair.
+  wins 0.4 points a pair. On fresh development seeds (scratch, 24 December,
+  as ``--first-seed 100`` scores them; the expert loses 140, the bar allows
+  70) the ensembles miss more of the bar: the six pairs lose 74-90 suite
+  flights and all four together 72 (each alone 86, 78, 76 and 94); over the
+  suite they gain +8.2 to +18.0 on the start, the four +15.4 [+7.4, +23.4]
+  (the bar asks +20), at -1.8 to -3.2 in nominal physics; and 42-46 of the
+  100 flights pushed by 3 are lost by every one of them. Four runs, four
+  times the issue's budget, do not reach the bar there.
 * Making the main engine cost twice the env's 0.3 a step in training, to
   make slow descents dear (scratch, 24 December, same recipe, seeds 0 and 1):
   88, 89, 79, 81 and 100, 83, 68, 74 suite flights lost with the rule

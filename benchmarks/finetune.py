@@ -384,8 +384,8 @@ import lunarlab  # noqa: F401  (one torch thread)
 from lunarlab import agents, gate
 from lunarlab.contacts import replay_contacts
 from lunarlab.dqn import DQNConfig, NStepWriter, ReplayBuffer, double_dqn_target, load_expert
-from lunarlab.envs import (MAX_STEPS, N_ACTIONS, OBS_DIM, ROBUSTNESS_SUITE, TRAIN_SEED_LIMIT, check_seeds_allowed,
-                           check_training_seed, dev_seeds, eval_seeds_locked, make_env)
+from lunarlab.envs import (ACTION_NAMES, MAX_STEPS, N_ACTIONS, OBS_DIM, ROBUSTNESS_SUITE, TRAIN_SEED_LIMIT,
+                           check_seeds_allowed, check_training_seed, dev_seeds, eval_seeds_locked, make_env)
 from lunarlab.evaluate import compare, evaluate, evaluate_suite, from_episodes
 from lunarlab.progress import progress_bar
 from lunarlab.rescue import standing_still
@@ -394,7 +394,7 @@ from lunarlab.selfplay import CONDITION_KINDS, GATE_SEEDS, SelfPlayConfig, draw_
 from lunarlab.verdicts import robustness_bar
 
 EXTRA_INPUTS = {"none": 0, "history": OBS_DIM + N_ACTIONS, "oracle": 2}
-MAIN_ENGINE = 2          # LunarLander's actions: nothing, left engine, main engine, right engine
+MAIN_ENGINE = ACTION_NAMES.index("main engine")
 
 
 # ------------------------------------------------------------------ what the pilot sees

@@ -7,6 +7,7 @@ color from chapter to chapter.
 
 from __future__ import annotations
 
+import itertools
 import textwrap
 from typing import Mapping, Sequence
 
@@ -977,10 +978,9 @@ def snapshot_fidelity(curves: Mapping[str, tuple[np.ndarray, np.ndarray]], first
     replay) are drawn at ``floor``. The real run's first leg contact is marked.
     """
     fig, ax = plt.subplots(figsize=(8, 4.2))
-    order = [OTHER_COLORS[i] for i in (0, 1, 3, 2, 5, 4)]      # copies of the world are not agents
-    colors = [order[i % len(order)] for i in range(len(curves))]   # more curves than colours: they repeat
+    colors = itertools.cycle([OTHER_COLORS[i] for i in (0, 1, 3, 2, 5, 4)])   # copies of the world are not agents
     near = []       # the curves' levels (log10) over the steps before the first contact
-    for (label, (steps, err)), c in zip(curves.items(), colors):
+    for (label, (steps, err)), c in zip(curves.items(), colors):    # more curves than colours: they repeat
         steps, err = np.asarray(steps), np.maximum(np.asarray(err, dtype=float), floor)
         ax.plot(steps, err, lw=1.8, color=c, label=label)
         if first_contact is not None:

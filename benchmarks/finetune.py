@@ -356,6 +356,53 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   gradient steps cost twice the time: 9.5 minutes a run, two at a time, over
   the issue's 8. The pairs of separate runs above (57-68) had differed in
   their data as well; two networks fed the same data do not.
+* Nor does a switch between the expert and the learner (scratch, 25
+  December, no more training, the one-flag stand-still rule; the four
+  kinds-weighted runs' last checkpoints, 60, 62, 74 and 82 suite flights lost
+  and 35, 26, 24 and 34% of the gate won on their own): the expert flies
+  unless the learner's Q-value of the expert's action lies more than ``d``
+  points below the learner's best, and then the learner flies its argmax. The
+  hope was the expert's calm landings on the gate's near-ties (it wins 54% of
+  the gate's flights against the start: 55, 57, 55 and 50% of its nominal,
+  wind, gravity and push ones, where the four learners win 12-32, 28-38, 15-32
+  and 33-47%) and the learner's steering where its gaps are large. Suite
+  failures on ``dev_seeds(100)`` and the share of the gate's 240 flights won:
+
+  ====  ==========  ==========  ==========  ==========
+  seed  d = 0.3     d = 1       d = 2       d = 3
+  ====  ==========  ==========  ==========  ==========
+  0     62, 40%     61, 42%                 71, 53%
+  1     64, 31%     76, 41%                 81, 56%
+  2                 84, 41%     77, 54%     92, 62%
+  3                 85, 43%     77, 51%     81, 56%
+  ====  ==========  ==========  ==========  ==========
+
+  The same frontier as the margin's: a larger ``d`` wins more of the gate and
+  loses more flights, and no cell has both 67 failures or fewer and 55% of
+  the gate. A mix can win more near-ties than either pilot alone (seed 2 at
+  ``d = 3``: 62%, the expert 54%), so what the gate asks of a calm pilot can
+  be had; what it costs is flights in the rough.
+* Seeing the wind's traces does not move that frontier either (scratch, 25
+  December, ``--inputs history`` with the same recipe, seeds 0 and 1, 5.2 and
+  5.6 minutes, two at a time): the last checkpoints lost 74 and 73 suite
+  flights (wind 15: 20 and 19 crashes, against 13 and 13 seeing the
+  observation alone) and won 48 and 33% of the gate; as a switch to the
+  expert, 74 and 73 at ``d = 1`` (48 and 43%), 89 and 87 at ``d = 3`` (53 and
+  56%).
+* Nor would a pilot that knew the conditions (scratch, 25 December, an
+  oracle bound): the learner flies every flight whose wind is at least ``W``
+  or whose push is at least ``P``, the expert the others, both with the
+  one-flag stand-still rule (the expert alone then loses 126 suite flights
+  and wins 54.2% of the gate). With ``W = 7, P = 2`` (the learner flies 18% of
+  the gate's flights and the suite's winds and pushes, the expert its
+  gravities) the four seeds lose 66, 68, 78 and 86 suite flights and win
+  54.6, 56.2, 53.7 and 53.7% of the gate; ``W = 5, P = 1.5`` wins 51-54%,
+  ``W = 9, P = 2.5`` 55-56% at 86-100 failures. The two best training seeds sit
+  on the corner's edge (seed 0 a point short of the gate, seed 1 one flight
+  over 67, where the expert's 6 failures under gravity -11.5, against none
+  for those learners, make the difference), and seeds 2 and 3 miss the failures by
+  11 and 19 whoever flies the calm flights: knowing the regime would not make
+  the recipe meet the bar on three training seeds.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

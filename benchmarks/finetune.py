@@ -403,6 +403,17 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   for those learners, make the difference), and seeds 2 and 3 miss the failures by
   11 and 19 whoever flies the calm flights: knowing the regime would not make
   the recipe meet the bar on three training seeds.
+* Nor does flying the failures again (scratch, 25 December, the same recipe,
+  seeds 2 and 3, 5.7 and 5.8 minutes, two at a time): each training flight
+  that crashed or hovered went on a list of hard levels (its seed and
+  condition), and a new episode re-flew one of them with probability 0.3, up
+  to 3 tries a level (102 and 104 levels listed, 249 and 260 replays, 35 and
+  32 of them landed; the list ran dry, so the failures set the share). With
+  the one-flag stand-still rule the last checkpoints lost 72 and 78 suite
+  flights (74 and 82 without the replays) and won 40 and 43% of the gate; on
+  fresh development seeds (``dev_seeds(100, start=100)``, at most 70) 75 and
+  85 (76 and 94 without). Within one training seed's swing, and over the bar
+  on both sets of seeds.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

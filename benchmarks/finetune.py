@@ -414,6 +414,13 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   fresh development seeds (``dev_seeds(100, start=100)``, at most 70) 75 and
   85 (76 and 94 without). Within one training seed's swing, and over the bar
   on both sets of seeds.
+* Nor do minibatches of 512 instead of 128 (scratch, 25 December, the same
+  recipe, seeds 2 and 3, 8.1 minutes a run, two at a time: at the issue's
+  limit): seed 3's last checkpoint lost 71 suite flights (82 with 128) and 72
+  on fresh seeds (94), while seed 2's lost 153 and 145 (74 and 76), more than
+  the expert, 17 of them under gravity -11.5; they won 37 and 28% of the
+  gate (24 and 34% with 128). Four times the data a gradient step, at the same step size, makes the
+  swing from one training seed to the next larger, not smaller.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

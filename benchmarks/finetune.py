@@ -398,7 +398,7 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   gravities) the four seeds lose 66, 68, 78 and 86 suite flights and win
   54.6, 56.2, 53.7 and 53.7% of the gate; ``W = 5, P = 1.5`` wins 51-54%,
   ``W = 9, P = 2.5`` 55-56% at 86-100 failures. The two best training seeds sit
-  on the corner's edge (seed 0 a point short of the gate, seed 1 one flight
+  on the corner's edge (seed 0 at 54.6%, 0.4 points short of the gate, seed 1 one flight
   over 67, where the expert's 6 failures under gravity -11.5, against none
   for those learners, make the difference), and seeds 2 and 3 miss the failures by
   11 and 19 whoever flies the calm flights: knowing the regime would not make

@@ -421,6 +421,60 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   the expert, 17 of them under gravity -11.5; they won 37 and 28% of the
   gate (24 and 34% with 128). Four times the data a gradient step, at the same step size, makes the
   swing from one training seed to the next larger, not smaller.
+* Nor do four more changes of what the learner trains on, or how it picks
+  its action (scratch, 25 December, the same recipe, 4.2-4.6 minutes a run,
+  two at a time, scored with the one-flag stand-still rule; without a change
+  seeds 0 to 3 lose 60, 62, 74 and 82 suite flights, 13, 13, 17 and 16 of
+  them in wind 15, where they lose most above the flights that every pilot
+  loses, next bullet):
+
+  * the touchdown cost (5 times the sideways speed plus 4 times the tilt,
+    charged when a leg flag first rises) only in the wind kind's training
+    flights, so that pushed flights learn as before: seeds 2 and 3 lost 75
+    and 75 (wind 15: 18 and 10); at twice the cost 81 and 84 (18 and 19);
+  * gusts in the wind kind's training flights (while no leg touches, each
+    step starts with probability 0.01 a sideways force uniform in [-20, 20]
+    that holds for 25 steps, about 2 units/s of sideways speed): 81 and 78
+    (wind 15: 17 and 16);
+  * more wind in training, ``--kinds 0.1 0.5 0.1 0.3``: seeds 0 to 3 lost 85,
+    74, 93 and 65 (wind 15: 28, 15, 30 and 16). Seed 3's last checkpoint met
+    every test of the bar on these seeds (65 failures, suite +21.3 [+11.2,
+    +31.1] against the start, nominal -0.1) and the gate refused it (27% of
+    its flights won); seed 2's won 62% of the gate and lost 93. The four
+    lost 79 on average, against 69.5 with the weights above;
+  * no training: ensembles of the four checkpoints (without the stand-still
+    rule their mean lost 67, above). With the rule, the argmax of the mean of
+    their Q-values loses 62 (wind 15: 6), and a pessimistic one, the mean
+    minus ``k`` times their spread, 61 at ``k = 0.5``, 66 at ``k = 1`` and
+    89 at ``k = 3``. On fresh development seeds (``start=100``, at most 70)
+    the mean of all four loses 72. The mean of two (each of the six pairs)
+    loses 57-68 on the first 100 seeds (63.5 on average; the four alone
+    69.5) and 74-90 on fresh ones (79.7; alone 83.5). So averaging takes
+    wind 15 down on the first 100 seeds (6-13 failures a pair, against
+    13-17 alone) and leaves the pushes where they were, and even four runs, four times the issue's
+    budget, miss the bar on fresh seeds.
+
+* The flights every pilot loses (scratch, 25 December, no training): ten
+  pilots (the expert, the start, and eight 400,000-step learners: the four
+  above, and seeds 2 and 3 with level replay and with minibatches of 512,
+  each with the one-flag stand-still rule) flew the suite's winds and pushes.
+  On ``dev_seeds(100)`` every one of them lost 2 of the flights in wind 15,
+  8 pushed by 2 and 29 pushed by 3, and none in wind 10: 39 flights of the 67
+  the bar allows. On fresh development seeds (``start=100``) 0, 8 and 35,
+  43 of at most 70 (the eight learners alone: 0, 10 and 36). The pushes are
+  nearly all or nothing: of the first 100 seeds' flights pushed by 3, 51 were
+  landed by all eight learners, 29 lost by all eight and 20 lost by some.
+  Wind 15 is a hazard spread thin: seven of the learners lost 13-18 of its
+  flights (the eighth 48), 64 of them were lost by at least one learner and
+  2 by all eight. What the
+  bar leaves to a learner, then, is 24-28 flights beyond those every pilot
+  loses, where the recipe's four learners spend 21-43 on the first 100 seeds
+  (13-17 in wind 15 alone, outside the training distribution) and 33-51 on
+  fresh ones.
+  Over both seed sets the four learners of the recipe lost 76.5 flights per
+  100 seeds on average, 0.56 of the expert's 137.5: to meet the bar on three
+  training seeds with any confidence a recipe would need about a quarter
+  fewer failures than this one, half of those it has above the floor.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

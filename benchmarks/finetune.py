@@ -421,8 +421,8 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   the expert, 17 of them under gravity -11.5; they won 37 and 28% of the
   gate (24 and 34% with 128). Four times the data a gradient step, at the same step size, makes the
   swing from one training seed to the next larger, not smaller.
-* Nor do four more changes of what the learner trains on, or how it picks
-  its action (scratch, 25 December, the same recipe, 4.2-4.6 minutes a run,
+* Nor do these changes of what the learner trains on, or of how it picks
+  its action (scratch, 25 December, the same recipe, 4.2-4.8 minutes a run,
   two at a time, scored with the one-flag stand-still rule; without a change
   seeds 0 to 3 lose 60, 62, 74 and 82 suite flights, 13, 13, 17 and 16 of
   them in wind 15, where they lose most above the flights that every pilot
@@ -442,6 +442,11 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     +31.1] against the start, nominal -0.1) and the gate refused it (27% of
     its flights won); seed 2's won 62% of the gate and lost 93. The four
     lost 79 on average, against 69.5 with the weights above;
+  * a diagnostic, not a recipe (it would leave wind 15 inside the training
+    distribution): the wind kind drawn up to wind 15 and turbulence 1.5
+    instead of 10 and 1. Seeds 0 and 1 lost 70 and 90, 18 and 30 of them in
+    wind 15 (13 and 13 without). So what the learners lose in wind 15 is not
+    the price of a wind they never trained in;
   * no training: ensembles of the four checkpoints (without the stand-still
     rule their mean lost 67, above). With the rule, the argmax of the mean of
     their Q-values loses 62 (wind 15: 6), and a pessimistic one, the mean

@@ -422,8 +422,8 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   gate (24 and 34% with 128). Four times the data a gradient step, at the same step size, makes the
   swing from one training seed to the next larger, not smaller.
 * Nor do these changes of what the learner trains on, or of how it picks
-  its action (scratch, 25 December, the same recipe, 4.2-4.8 minutes a run,
-  two at a time, scored with the one-flag stand-still rule; without a change
+  its action (scratch, 25 December, the same recipe, 4.2-4.8 minutes a run
+  unless said, two at a time, scored with the one-flag stand-still rule; without a change
   seeds 0 to 3 lose 60, 62, 74 and 82 suite flights, 13, 13, 17 and 16 of
   them in wind 15, where they lose most above the flights that every pilot
   loses, next bullet):
@@ -456,8 +456,17 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     loses 57-68 on the first 100 seeds (63.5 on average; the four alone
     69.5) and 74-90 on fresh ones (79.7; alone 83.5). So averaging takes
     wind 15 down on the first 100 seeds (6-13 failures a pair, against
-    13-17 alone) and leaves the pushes where they were, and even four runs, four times the issue's
-    budget, miss the bar on fresh seeds.
+    13-17 alone) and leaves the pushes where they were, and even four runs,
+    four times the issue's budget, miss the bar on fresh seeds;
+  * an ensemble inside one run, bootstrapped heads: the expert's hidden
+    layers shared, four copies of its last layer (so the run still starts
+    as the expert), each training flight flown by one head drawn at random,
+    each transition kept for each head with probability 0.5, each head
+    learning Double DQN against its own target head, the mean of the four
+    flying the scored flights (7.1 and 7.4 minutes a run). Seeds 2 and 3
+    lost 81 and 79 suite flights (74 and 82 with one head; wind 15: 21 and
+    18), and 87 and 84 on fresh seeds (76 and 94). Heads that share their
+    hidden layers do not buy what separate runs do.
 
 * The flights every pilot loses (scratch, 25 December, no training): ten
   pilots (the expert, the start, and eight 400,000-step learners: the four

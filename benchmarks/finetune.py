@@ -39,6 +39,19 @@ Then one row per input: the median failures over the second half's
 checkpoints (a single checkpoint's count swings a lot), the best checkpoint,
 and the checkpoints that meet the whole bar and that the gate would accept.
 
+Where it stands (25 December): the best recipe found here is ``--kinds 0.1
+0.3 0.1 0.5 --average 1e-4 --decay``, 400,000 steps (about 5 minutes a run),
+scored with the one-flag stand-still rule (``--still``). Its last checkpoints
+on training seeds 0 to 3 lose 60, 62, 74 and 82 suite flights on
+``dev_seeds(100)`` (the bar allows 67) and 86, 78, 76 and 94 on fresh
+development seeds (it allows 70), and the gate refuses all four (24-35% of
+its flights won against the start, where it asks 55%). Each change listed
+below moved those counts by less than the swing from one training seed to
+the next, or traded the gate's share against the failures. Of the flights
+the bar allows, 39 of 67 (43 of 70 on the fresh seeds) are lost by every
+pilot tried, nearly all of them pushed by 3. The mean of four separate
+runs, four times the issue's budget, loses 62 and 72.
+
 ``--crash-cost C`` makes a crash cost ``C`` more points in training (the bar
 counts failures, a return only pays -100 for one). With ``C = 100``
 (observation only, seeds 0 and 1, 400,000 steps) the 8 checkpoints had 86 to

@@ -50,7 +50,8 @@ below moved those counts by less than the swing from one training seed to
 the next, or traded the gate's share against the failures. Of the flights
 the bar allows, 39 of 67 (43 of 70 on the fresh seeds) are lost by every
 pilot tried, nearly all of them pushed by 3. The mean of four separate
-runs, four times the issue's budget, loses 62 and 72.
+runs, over twice the issue's budget, loses 62 and 72, and with the margin
+below meets every test on both sets of seeds, at the edge of two.
 
 ``--crash-cost C`` makes a crash cost ``C`` more points in training (the bar
 counts failures, a return only pays -100 for one). With ``C = 100``
@@ -469,8 +470,9 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     loses 57-68 on the first 100 seeds (63.5 on average; the four alone
     69.5) and 74-90 on fresh ones (79.7; alone 83.5). So averaging takes
     wind 15 down on the first 100 seeds (6-13 failures a pair, against
-    13-17 alone) and leaves the pushes where they were, and even four runs,
-    four times the issue's budget, miss the bar on fresh seeds;
+    13-17 alone) and leaves the pushes where they were; flown as they
+    learned, even four runs, over twice the issue's budget, miss the bar on
+    fresh seeds (with a margin they meet it, below);
   * an ensemble inside one run, bootstrapped heads: the expert's hidden
     layers shared, four copies of its last layer (so the run still starts
     as the expert), each training flight flown by one head drawn at random,
@@ -480,6 +482,24 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     lost 81 and 79 suite flights (74 and 82 with one head; wind 15: 21 and
     18), and 87 and 84 on fresh seeds (76 and 94). Heads that share their
     hidden layers do not buy what separate runs do.
+
+* The one pilot that met every test of the bar on both sets of development
+  seeds (scratch, 25 December, no more training) is over the issue's budget:
+  the mean of the four runs' Q-values, flown with the main-engine margin up
+  high (``m = 2, h = 0.25``) and the one-flag stand-still rule. On
+  ``dev_seeds(100)`` it lost 62 suite flights (at most 67), suite +24.0
+  [+14.8, +33.2] against the start and +55.2 [+42.3, +69.1] against the
+  expert, nominal +2.9 with none failed, and won 55.0% of the gate's 240
+  flights, the least the gate takes. On fresh development seeds (the suite
+  on ``dev_seeds(100, start=100)``, the gate on ``dev_seeds(60, start=100)``)
+  70 (at most 70), +22.3 [+14.0, +30.7] and +47.6 [+35.5, +60.6], nominal
+  +0.7, 60% of the gate. Without the margin it lost 62 and 72 and won 34 and
+  31% of the gate. It is one agent made of four 400,000-step runs, about 18
+  minutes of training on one core against the issue's 8, and it sits on the
+  edge of two tests. Four runs that fit the budget do not do it: four runs
+  of 175,000 steps (training seeds 10 to 13, 1.7-2.0 minutes each, 7.4 in
+  all) lost 78 and 83 with the margin (82 and 85 without), nominal -4.3 and
+  -3.4, and won 38 and 43% of the gate.
 
 * The flights every pilot loses (scratch, 25 December, no training): ten
   pilots (the expert, the start, and eight 400,000-step learners: the four

@@ -49,9 +49,12 @@ its flights won against the start, where it asks 55%). Each change listed
 below moved those counts by less than the swing from one training seed to
 the next, or traded the gate's share against the failures. Of the flights
 the bar allows, 39 of 67 (43 of 70 on the fresh seeds) are lost by every
-pilot tried, nearly all of them pushed by 3. The mean of four separate
-runs, over twice the issue's budget, loses 62 and 72, and with the margin
-below meets every test on both sets of seeds, at the edge of two.
+pilot tried, nearly all of them pushed by 3. The mean of the four runs,
+over twice the issue's budget, loses 62 and 72, and with the margin below
+meets every test on both sets of seeds, at the edge of two; the mean of four
+runs on training seeds 4 to 7 loses 81 and 89, and those runs lose 67-165
+each: seeds 0 to 3, on which every change below was tried, are the
+recipe's good ones.
 
 ``--crash-cost C`` makes a crash cost ``C`` more points in training (the bar
 counts failures, a return only pays -100 for one). With ``C = 100``
@@ -500,6 +503,15 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   of 175,000 steps (training seeds 10 to 13, 1.7-2.0 minutes each, 7.4 in
   all) lost 78 and 83 with the margin (82 and 85 without), nominal -4.3 and
   -3.4, and won 38 and 43% of the gate.
+  Nor does it hold for four other runs of the same recipe: training seeds 4
+  to 7, run the same way (4.1-4.2 minutes each, two at a time), lost 165,
+  83, 107 and 67 suite flights on ``dev_seeds(100)`` one by one (seed 4: 47
+  in wind 15 and 32 under gravity -11.5, more than the expert's 135 in
+  all), and their mean lost 81 and 89 on the two sets of seeds, 88 and 92
+  with the margin (72 and 68% of the gate won). Seeds 0 to 3, on which the
+  recipe and every change above were tried, were kind to it: over the
+  eight training seeds the recipe loses 87.5 suite flights on the first
+  100 development seeds, not 69.5.
 
 * The flights every pilot loses (scratch, 25 December, no training): ten
   pilots (the expert, the start, and eight 400,000-step learners: the four

@@ -415,8 +415,8 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   gravities) the four seeds lose 66, 68, 78 and 86 suite flights and win
   54.6, 56.2, 53.7 and 53.7% of the gate; ``W = 5, P = 1.5`` wins 51-54%,
   ``W = 9, P = 2.5`` 55-56% at 86-100 failures. The two best training seeds sit
-  on the corner's edge (seed 0 at 54.6%, 0.4 points short of the gate, seed 1 one flight
-  over 67, where the expert's 6 failures under gravity -11.5, against none
+  on the corner's edge (seed 0 at 54.6%, 0.4 points short of the gate, seed
+  1 one flight over 67, where the expert's 6 failures under gravity -11.5, against none
   for those learners, make the difference), and seeds 2 and 3 miss the failures by
   11 and 19 whoever flies the calm flights: knowing the regime would not make
   the recipe meet the bar on three training seeds.
@@ -436,12 +436,13 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   limit): seed 3's last checkpoint lost 71 suite flights (82 with 128) and 72
   on fresh seeds (94), while seed 2's lost 153 and 145 (74 and 76), more than
   the expert, 17 of them under gravity -11.5; they won 37 and 28% of the
-  gate (24 and 34% with 128). Four times the data a gradient step, at the same step size, makes the
-  swing from one training seed to the next larger, not smaller.
+  gate (24 and 34% with 128). Four times the data a gradient step, at the
+  same step size, makes the swing from one training seed to the next
+  larger, not smaller.
 * Nor do these changes of what the learner trains on, or of how it picks
   its action (scratch, 25 December, the same recipe, 4.2-4.8 minutes a run
-  unless said, two at a time, scored with the one-flag stand-still rule; without a change
-  seeds 0 to 3 lose 60, 62, 74 and 82 suite flights, 13, 13, 17 and 16 of
+  unless said, two at a time, scored with the one-flag stand-still rule;
+  without a change seeds 0 to 3 lose 60, 62, 74 and 82 suite flights, 13, 13, 17 and 16 of
   them in wind 15, where they lose most above the flights that every pilot
   loses, next bullet):
 
@@ -502,8 +503,7 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   edge of two tests. Four runs that fit the budget do not do it: four runs
   of 175,000 steps (training seeds 10 to 13, 1.7-2.0 minutes each, 7.4 in
   all) lost 78 and 83 with the margin (82 and 85 without), nominal -4.3 and
-  -3.4, and won 38 and 43% of the gate.
-  Nor does it hold for four other runs of the same recipe: training seeds 4
+  -3.4, and won 38 and 43% of the gate. Nor does it hold for four other runs of the same recipe: training seeds 4
   to 7, run the same way (4.1-4.2 minutes each, two at a time), lost 165,
   83, 107 and 67 suite flights on ``dev_seeds(100)`` one by one (seed 4: 47
   in wind 15 and 32 under gravity -11.5, more than the expert's 135 in
@@ -525,15 +525,15 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   landed by all eight learners, 29 lost by all eight and 20 lost by some.
   Wind 15 is a hazard spread thin: seven of the learners lost 13-18 of its
   flights (the eighth 48), 64 of them were lost by at least one learner and
-  2 by all eight. What the
-  bar leaves to a learner, then, is 24-28 flights beyond those every pilot
-  loses, where the recipe's four learners spend 21-43 on the first 100 seeds
-  (13-17 in wind 15 alone, outside the training distribution) and 33-51 on
-  fresh ones.
-  Over both seed sets the four learners of the recipe lost 76.5 flights per
-  100 seeds on average, 0.56 of the expert's 137.5: to meet the bar on three
-  training seeds with any confidence a recipe would need about a quarter
-  fewer failures than this one, half of those it has above the floor.
+  2 by all eight. What the bar leaves to a learner, then, is 24-28 flights
+  beyond those every pilot loses, where the recipe's four learners on seeds
+  0 to 3 spend 21-43 on the first 100 seeds (13-17 in wind 15 alone, outside
+  the training distribution) and 33-51 on fresh ones. Over both seed sets
+  those four lost 76.5 flights per 100 seeds on average, 0.56 of the
+  expert's 137.5: to meet the bar on three training seeds with any
+  confidence a recipe would need at least a quarter fewer failures, half of
+  those it has above the floor, and more than that on training seeds 4 to 7
+  (87.5 over the eight on the first 100 seeds, above).
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -54,7 +54,8 @@ over twice the issue's budget, loses 62 and 72, and with the margin below
 meets every test on both sets of seeds, at the edge of two; the mean of four
 runs on training seeds 4 to 7 loses 81 and 89, and those runs lose 67-165
 each: seeds 0 to 3, on which every change below was tried, are the
-recipe's good ones.
+recipe's good ones. An anchor to the expert's weights takes the worst runs'
+blow-ups away and leaves every run above the bar (82-86 flights lost).
 
 ``--crash-cost C`` makes a crash cost ``C`` more points in training (the bar
 counts failures, a return only pays -100 for one). With ``C = 100``
@@ -534,6 +535,35 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   confidence a recipe would need at least a quarter fewer failures, half of
   those it has above the floor, and more than that on training seeds 4 to 7
   (87.5 over the eight on the first 100 seeds, above).
+* Two levers aimed at that swing from one training seed to the next
+  (scratch, 25 December, the same recipe, the one-flag stand-still rule;
+  suite failures on ``dev_seeds(100)``, at most 67), neither a help:
+
+  * Smoothing (no more training): the argmax of the Q-values averaged over
+    16 fixed copies of the observation, its first six numbers jittered by
+    Gaussian noise of spread ``s``. Seed 2's last checkpoint lost 74, 72,
+    70, 71, 66 and 62 flights at ``s`` = 0, 0.01, 0.03, 0.06, 0.1 and 0.15,
+    and 434 at 0.2, where it stops landing; at 0.1 seed 0 lost 56 (60) and
+    seed 3 72 (82), and seed 4 134 (164) at 0.06. Wind 15 falls (seed 3: 16
+    flights lost to 8), the pushes stay. The returns pay for it: at ``s = 0.1``
+    seed 0 flies nominal physics 8.5 points below the start and gains +12.2
+    [+2.3, +21.6] over the suite, and wins 10% of the gate (35% unsmoothed).
+    A smoothed Q picks the best action for the neighbourhood, not for the
+    state, and in calm flight the Q-gaps are smaller than what it averages.
+  * An anchor to the start (L2-SP: ``0.01`` times the squared distance of
+    the weights from the expert's, added to the TD loss). Without it a
+    run's weights move 190-306 in squared distance, 90% of it in the middle
+    layer, and as far on runs that end well as on runs that end badly
+    (seed 4, the worst, 199); the anchor holds seed 4 to 71. Training seeds
+    2, 4 and 6 then lost 83, 86 and 82 flights (74, 165 and 107 without),
+    seeds 2 and 6 with nominal +1.3 and +0.0 and 48 and 36% of the gate won
+    (24% and not measured without). The spread closes and the good runs go
+    with it. A weaker anchor (``0.002``) gave seeds 2 and 4 71 and 95 (seed
+    4: nominal -6.5); the same anchor over 600,000 steps (7.0 minutes a
+    run, two at a time) 94 and 95. The mean of the three anchored runs (over
+    three times the issue's budget) lost 70, suite +18.9 [+10.0, +27.8]
+    against the start, and 75 with the main-engine margin (``m = 2, h =
+    0.25``; 68% of the gate).
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -55,7 +55,7 @@ meets every test on both sets of seeds, at the edge of two; the mean of four
 runs on training seeds 4 to 7 loses 81 and 89, and those runs lose 67-165
 each: seeds 0 to 3, on which every change below was tried, are the
 recipe's good ones. An anchor to the expert's weights takes the worst runs'
-blow-ups away and leaves every run above the bar (82-86 flights lost).
+blow-ups away and leaves every run above the bar (74-86 flights lost).
 
 ``--crash-cost C`` makes a crash cost ``C`` more points in training (the bar
 counts failures, a return only pays -100 for one). With ``C = 100``
@@ -555,15 +555,24 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     run's weights move 190-306 in squared distance, 90% of it in the middle
     layer, and as far on runs that end well as on runs that end badly
     (seed 4, the worst, 199); the anchor holds seed 4 to 71. Training seeds
-    2, 4 and 6 then lost 83, 86 and 82 flights (74, 165 and 107 without),
-    seeds 2 and 6 with nominal +1.3 and +0.0 and 48 and 36% of the gate won
-    (24% and not measured without). The spread closes and the good runs go
-    with it. A weaker anchor (``0.002``) gave seeds 2 and 4 71 and 95 (seed
+    0, 1, 2, 4 and 6 then lost 78, 74, 83, 86 and 82 flights (60, 62, 74,
+    165 and 107 without), seeds 2 and 6 with nominal +1.3 and +0.0 and 48
+    and 36% of the gate won (24% and not measured without). The spread
+    closes and the good runs go with it. A weaker anchor (``0.002``) gave seeds 2 and 4 71 and 95 (seed
     4: nominal -6.5); the same anchor over 600,000 steps (7.0 minutes a
     run, two at a time) 94 and 95. The mean of the three anchored runs (over
     three times the issue's budget) lost 70, suite +18.9 [+10.0, +27.8]
     against the start, and 75 with the main-engine margin (``m = 2, h =
     0.25``; 68% of the gate).
+  * The bad runs go wrong from the start, step by step, not in a late
+    blow-up (seeds 4 and 6 retrained with a checkpoint every 100,000 steps,
+    their last ones reproducing 165 and 107): their checkpoints lost 97,
+    111, 144 and 165 and 86, 86, 95 and 107 suite flights (wind 15: 30 to 47
+    and 25 to 34), and 57, 58, 79, 87 and 49, 46, 53, 59 of the 360
+    validation flights (the gate's 60 seeds under the suite's conditions).
+    Those flights rank the checkpoints as the suite does, so choosing one
+    by them (100,000 and 200,000 steps) would keep 97 and 86: no early
+    checkpoint of a bad run is near the bar.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -54,8 +54,10 @@ over twice the issue's budget, loses 62 and 72, and with the margin below
 meets every test on both sets of seeds, at the edge of two; the mean of four
 runs on training seeds 4 to 7 loses 81 and 89, and those runs lose 67-165
 each: seeds 0 to 3, on which every change below was tried, are the
-recipe's good ones. An anchor to the expert's weights takes the worst runs'
-blow-ups away and leaves every run above the bar (74-86 flights lost).
+recipe's good ones. An anchor to the expert's weights, or chapter 6's
+safety cost in the training reward, brings the bad runs back to about 80
+flights lost and takes the good ones up to it (74-86 over five training
+seeds, 76-83 over four).
 
 ``--crash-cost C`` makes a crash cost ``C`` more points in training (the bar
 counts failures, a return only pays -100 for one). With ``C = 100``
@@ -535,9 +537,9 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   confidence a recipe would need at least a quarter fewer failures, half of
   those it has above the floor, and more than that on training seeds 4 to 7
   (87.5 over the eight on the first 100 seeds, above).
-* Two levers aimed at that swing from one training seed to the next
+* Changes aimed at that swing from one training seed to the next
   (scratch, 25 December, the same recipe, the one-flag stand-still rule;
-  suite failures on ``dev_seeds(100)``, at most 67), neither a help:
+  suite failures on ``dev_seeds(100)``, at most 67), none a help:
 
   * Smoothing (no more training): the argmax of the Q-values averaged over
     16 fixed copies of the observation, its first six numbers jittered by
@@ -573,6 +575,15 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     Those flights rank the checkpoints as the suite does, so choosing one
     by them (100,000 and 200,000 steps) would keep 97 and 86: no early
     checkpoint of a bad run is near the bar.
+  * Chapter 6's per-step safety cost (:func:`lunarlab.selfplay.safety_cost`,
+    weight 1 as self-play uses it) taken off the training reward, since the
+    bad runs' extra failures are crashes (seed 4: 165 crashes, no hovers;
+    32 under gravity -11.5 and 24 in wind 10, inside the training
+    distribution): training seeds 0, 1, 4 and 6 lost 76, 79, 83 and 80
+    suite flights (60, 62, 165 and 107 without; 3.9-4.1 minutes a run, two
+    at a time), nominal -0.6, -2.3, -3.7 and +1.1, 22-42% of the gate won.
+    The same as the anchor: the bad runs come back to about 80 and the good
+    ones go up to it.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

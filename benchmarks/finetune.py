@@ -54,10 +54,11 @@ over twice the issue's budget, loses 62 and 72, and with the margin below
 meets every test on both sets of seeds, at the edge of two; the mean of four
 runs on training seeds 4 to 7 loses 81 and 89, and those runs lose 67-165
 each: seeds 0 to 3, on which every change below was tried, are the
-recipe's good ones. An anchor to the expert's weights, or chapter 6's
-safety cost in the training reward, brings the bad runs back to about 80
-flights lost and takes the good ones up to it (74-86 over five training
-seeds, 76-83 over four).
+recipe's good ones. An anchor to the expert's weights, chapter 6's safety
+cost in the training reward, or a later first gradient step each bring the
+bad runs back to about 80 flights lost and take the good ones up to it
+(74-86 over 11 runs): a re-roll of each run, as far as these few seeds
+tell, and none of them a recipe that meets the bar.
 
 ``--crash-cost C`` makes a crash cost ``C`` more points in training (the bar
 counts failures, a return only pays -100 for one). With ``C = 100``
@@ -584,6 +585,13 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     at a time), nominal -0.6, -2.3, -3.7 and +1.1, 22-42% of the gate won.
     The same as the anchor: the bad runs come back to about 80 and the good
     ones go up to it.
+  * So would nearly any change, which warns against reading the two above
+    as fixes: 50,000 env steps before the first gradient step instead of
+    10,000 (``learning_starts``, nothing else changed; 3.3-3.4 minutes a
+    run) gave seeds 4 and 6 86 and 77 suite flights. Any change re-rolls a
+    run, and 165 and 107 were draws from the recipe's tail. Over these
+    changes, 11 runs of training seeds that lost 60-165 without them lost
+    74-86: a spread of about 80 that seeds 0 and 1 (60 and 62) beat by luck.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -553,20 +553,21 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     [+2.3, +21.6] over the suite, and wins 10% of the gate (35% unsmoothed).
     A smoothed Q picks the best action for the neighbourhood, not for the
     state, and in calm flight the Q-gaps are smaller than what it averages.
-  * An anchor to the start (L2-SP: ``0.01`` times the squared distance of
-    the weights from the expert's, added to the TD loss). Without it a
-    run's weights move 190-306 in squared distance, 90% of it in the middle
-    layer, and as far on runs that end well as on runs that end badly
-    (seed 4, the worst, 199); the anchor holds seed 4 to 71. Training seeds
-    0, 1, 2, 4 and 6 then lost 78, 74, 83, 86 and 82 flights (60, 62, 74,
-    165 and 107 without), seeds 2 and 6 with nominal +1.3 and +0.0 and 48
-    and 36% of the gate won (24% and not measured without). The spread
-    closes and the good runs go with it. A weaker anchor (``0.002``) gave seeds 2 and 4 71 and 95 (seed
-    4: nominal -6.5); the same anchor over 600,000 steps (7.0 minutes a
-    run, two at a time) 94 and 95. The mean of the three anchored runs (over
-    three times the issue's budget) lost 70, suite +18.9 [+10.0, +27.8]
-    against the start, and 75 with the main-engine margin (``m = 2, h =
-    0.25``; 68% of the gate).
+  * An anchor to the expert's weights (L2-SP: ``0.01`` times their squared
+    distance from the expert's, added to the TD loss). Without it a run's
+    weights move 190-306 in squared distance, 90% of it in the middle
+    layer, and as far on runs that end well as on runs that end badly (seed
+    4, the worst, 199); the anchor holds seed 4's to 71. Training seeds 0,
+    1, 2, 4 and 6 then lost 78, 74, 83, 86 and 82 flights (60, 62, 74, 165
+    and 107 without), seeds 2 and 6 with nominal +1.3 and +0.0 and 48 and
+    36% of the gate won (24% and not measured without). On these five seeds
+    the spread closes and the good runs go with it. A weaker anchor
+    (``0.002``) gave seeds 2 and 4 71 and 95 (seed 4: nominal -6.5); the
+    same anchor over 600,000 steps (7.0 minutes a run, two at a time) 94
+    and 95. The mean of the three anchored runs (over three times the
+    issue's budget) lost 70, suite +18.9 [+10.0, +27.8] against the start,
+    and 75 with the main-engine margin (``m = 2, h = 0.25``; 68% of the
+    gate).
   * The bad runs go wrong from the start, step by step, not in a late
     blow-up (seeds 4 and 6 retrained with a checkpoint every 100,000 steps,
     their last ones reproducing 165 and 107): their checkpoints lost 97,
@@ -585,13 +586,14 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     at a time), nominal -0.6, -2.3, -3.7 and +1.1, 22-42% of the gate won.
     The same as the anchor: the bad runs come back to about 80 and the good
     ones go up to it.
-  * So would nearly any change, which warns against reading the two above
-    as fixes: 50,000 env steps before the first gradient step instead of
-    10,000 (``learning_starts``, nothing else changed; 3.3-3.4 minutes a
-    run) gave seeds 4 and 6 86 and 77 suite flights. Any change re-rolls a
-    run, and 165 and 107 were draws from the recipe's tail. Over these
-    changes, 11 runs of training seeds that lost 60-165 without them lost
-    74-86: a spread of about 80 that seeds 0 and 1 (60 and 62) beat by luck.
+  * A third change, with no aim at all, does the same, which warns against
+    reading the two above as fixes: 50,000 env steps before the first
+    gradient step instead of 10,000 (``learning_starts``, nothing else
+    changed; 3.3-3.4 minutes a run) gave seeds 4 and 6 86 and 77 suite
+    flights. Any change re-rolls a run, and 165 and 107 may have been draws
+    from the recipe's tail. Over the three changes, 11 runs of training
+    seeds that lost 60-165 without them lost 74-86: they gather about 80,
+    which seeds 0 and 1 (60 and 62) beat, by luck as far as these runs tell.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -57,8 +57,9 @@ each: seeds 0 to 3, on which every change below was tried, are the
 recipe's good ones. An anchor to the expert's weights, chapter 6's safety
 cost in the training reward, or a later first gradient step each bring the
 bad runs back to about 80 flights lost and take the good ones up to it
-(74-86 over 11 runs): a re-roll of each run, as far as these few seeds
-tell, and none of them a recipe that meets the bar.
+(64-86 over 14 runs): a re-roll of each run, as far as these few seeds
+tell, and none of them a recipe that meets the bar (one of the eight
+anchored runs loses 67 or fewer, against three of the eight without).
 
 ``--crash-cost C`` makes a crash cost ``C`` more points in training (the bar
 counts failures, a return only pays -100 for one). With ``C = 100``
@@ -555,19 +556,20 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     state, and in calm flight the Q-gaps are smaller than what it averages.
   * An anchor to the expert's weights (L2-SP: ``0.01`` times their squared
     distance from the expert's, added to the TD loss). Without it a run's
-    weights move 190-306 in squared distance, 90% of it in the middle
-    layer, and as far on runs that end well as on runs that end badly (seed
-    4, the worst, 199); the anchor holds seed 4's to 71. Training seeds 0,
-    1, 2, 4 and 6 then lost 78, 74, 83, 86 and 82 flights (60, 62, 74, 165
-    and 107 without), seeds 2 and 6 with nominal +1.3 and +0.0 and 48 and
-    36% of the gate won (24% and not measured without). On these five seeds
-    the spread closes and the good runs go with it. A weaker anchor
-    (``0.002``) gave seeds 2 and 4 71 and 95 (seed 4: nominal -6.5); the
-    same anchor over 600,000 steps (7.0 minutes a run, two at a time) 94
-    and 95. The mean of the three anchored runs (over three times the
-    issue's budget) lost 70, suite +18.9 [+10.0, +27.8] against the start,
-    and 75 with the main-engine margin (``m = 2, h = 0.25``; 68% of the
-    gate).
+    weights move 190-306 in squared distance, 90% of it in the middle layer,
+    and as far on runs that end well as on runs that end badly (seed 4, the
+    worst, 199); the anchor holds seed 4's to 71. Training seeds 0 to 7 then
+    lost 78, 74, 83, 64, 86, 86, 82 and 70 flights (60, 62, 74, 82, 165, 83,
+    107 and 67 without): 77.9 on average against 87.5, the median about the
+    same (80 and 78). Seeds 2 and 6 flew nominal physics +1.3 and +0.0 against
+    the start and won 48 and 36% of the gate (seed 2: 24% without). The tail
+    goes and the two best go with it: one run of the eight (seed 3) loses 67
+    or fewer, against three without. A weaker anchor (``0.002``) gave seeds 2
+    and 4 71 and 95 (seed 4: nominal -6.5); the same anchor over 600,000 steps
+    (7.0 minutes a run, two at a time) 94 and 95. The mean of anchored runs 2,
+    4 and 6 (over three times the issue's budget) lost 70, suite +18.9 [+10.0,
+    +27.8] against the start, and 75 with the main-engine margin (``m = 2, h =
+    0.25``; 68% of the gate).
   * The bad runs go wrong from the start, step by step, not in a late
     blow-up (seeds 4 and 6 retrained with a checkpoint every 100,000 steps,
     their last ones reproducing 165 and 107): their checkpoints lost 97,
@@ -591,9 +593,10 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     gradient step instead of 10,000 (``learning_starts``, nothing else
     changed; 3.3-3.4 minutes a run) gave seeds 4 and 6 86 and 77 suite
     flights. Any change re-rolls a run, and 165 and 107 may have been draws
-    from the recipe's tail. Over the three changes, 11 runs of training
-    seeds that lost 60-165 without them lost 74-86: they gather about 80,
-    which seeds 0 and 1 (60 and 62) beat, by luck as far as these runs tell.
+    from the recipe's tail. Over the three changes, 14 runs lost 64-86
+    (the same training seeds without them: 60-165): they gather about 80,
+    which seeds 0 and 1 (60 and 62) beat, by luck as far as these runs
+    tell.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

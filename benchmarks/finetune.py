@@ -560,16 +560,17 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     and as far on runs that end well as on runs that end badly (seed 4, the
     worst, 199); the anchor holds seed 4's to 71. Training seeds 0 to 7 then
     lost 78, 74, 83, 64, 86, 86, 82 and 70 flights (60, 62, 74, 82, 165, 83,
-    107 and 67 without): 77.9 on average against 87.5, the median about the
-    same (80 and 78). Seeds 2 and 6 flew nominal physics +1.3 and +0.0 against
-    the start and won 48 and 36% of the gate (seed 2: 24% without). The tail
-    goes and the two best go with it: one run of the eight (seed 3) loses 67
-    or fewer, against three without. A weaker anchor (``0.002``) gave seeds 2
-    and 4 71 and 95 (seed 4: nominal -6.5); the same anchor over 600,000 steps
-    (7.0 minutes a run, two at a time) 94 and 95. The mean of anchored runs 2,
-    4 and 6 (over three times the issue's budget) lost 70, suite +18.9 [+10.0,
-    +27.8] against the start, and 75 with the main-engine margin (``m = 2, h =
-    0.25``; 68% of the gate).
+    107 and 67 without): 77.9 on average against 87.5 (seed by seed -9.6,
+    bootstrap 95% CI [-32.8, +7.5]: no gain shown), the median about the same
+    (80 and 78), the standard deviation 8.0 against 34.7. Seeds 2 and 6 flew
+    nominal physics +1.3 and +0.0 against the start and won 48 and 36% of the
+    gate (seed 2: 24% without). The tail goes and the two best go with it: one
+    run of the eight (seed 3) loses 67 or fewer, against three without. A
+    weaker anchor (``0.002``) gave seeds 2 and 4 71 and 95 (seed 4: nominal
+    -6.5); the same anchor over 600,000 steps (7.0 minutes a run, two at a
+    time) 94 and 95. The mean of anchored runs 2, 4 and 6 (over three times
+    the issue's budget) lost 70, suite +18.9 [+10.0, +27.8] against the start,
+    and 75 with the main-engine margin (``m = 2, h = 0.25``; 68% of the gate).
   * The bad runs go wrong from the start, step by step, not in a late
     blow-up (seeds 4 and 6 retrained with a checkpoint every 100,000 steps,
     their last ones reproducing 165 and 107): their checkpoints lost 97,

@@ -411,18 +411,18 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   observation alone) and won 48 and 33% of the gate; as a switch to the
   expert, 74 and 73 at ``d = 1`` (48 and 43%), 89 and 87 at ``d = 3`` (53 and
   56%).
-* Nor would a pilot that knew the conditions (scratch, 25 December, an
-  oracle bound): the learner flies every flight whose wind is at least ``W``
-  or whose push is at least ``P``, the expert the others, both with the
-  one-flag stand-still rule (the expert alone then loses 126 suite flights
-  and wins 54.2% of the gate). With ``W = 7, P = 2`` (the learner flies 18% of
-  the gate's flights and the suite's winds and pushes, the expert its
-  gravities) the four seeds lose 66, 68, 78 and 86 suite flights and win
-  54.6, 56.2, 53.7 and 53.7% of the gate; ``W = 5, P = 1.5`` wins 51-54%,
-  ``W = 9, P = 2.5`` 55-56% at 86-100 failures. The two best training seeds sit
-  on the corner's edge (seed 0 at 54.6%, 0.4 points short of the gate, seed
-  1 one flight over 67, where the expert's 6 failures under gravity -11.5, against none
-  for those learners, make the difference), and seeds 2 and 3 miss the failures by
+* Nor would a pilot that knew the conditions (scratch, 25 December, an oracle
+  bound): the learner flies every flight whose wind is at least ``W`` or whose
+  push is at least ``P``, the expert the others, both with the one-flag
+  stand-still rule (the expert alone then loses 126 suite flights and wins
+  54.2% of the gate). With ``W = 7, P = 2`` (the learner flies 18% of the
+  gate's flights and the suite's winds and pushes, the expert its gravities)
+  the four seeds lose 66, 68, 78 and 86 suite flights and win 54.6, 56.2, 53.7
+  and 53.7% of the gate; ``W = 5, P = 1.5`` wins 51-54%, ``W = 9, P = 2.5``
+  55-56% at 86-100 failures. The two best training seeds sit on the corner's
+  edge (seed 0 at 54.6%, 0.4 points short of the gate, seed 1 one flight over
+  67, where the expert's 6 failures under gravity -11.5, against none for
+  those learners, make the difference), and seeds 2 and 3 miss the failures by
   11 and 19 whoever flies the calm flights: knowing the regime would not make
   the recipe meet the bar on three training seeds.
 * Nor does flying the failures again (scratch, 25 December, the same recipe,
@@ -444,11 +444,11 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   gate (24 and 34% with 128). Four times the data a gradient step, at the
   same step size, makes the swing from one training seed to the next
   larger, not smaller.
-* Nor do these changes of what the learner trains on, or of how it picks
-  its action (scratch, 25 December, the same recipe, 4.2-4.8 minutes a run
-  unless said, two at a time, scored with the one-flag stand-still rule;
-  without a change seeds 0 to 3 lose 60, 62, 74 and 82 suite flights, 13, 13, 17 and 16 of
-  them in wind 15, where they lose most above the flights that every pilot
+* Nor do these changes of what the learner trains on, or of how it picks its
+  action (scratch, 25 December, the same recipe, 4.2-4.8 minutes a run unless
+  said, two at a time, scored with the one-flag stand-still rule; without a
+  change seeds 0 to 3 lose 60, 62, 74 and 82 suite flights, 13, 13, 17 and 16
+  of them in wind 15, where they lose most above the flights that every pilot
   loses, next bullet):
 
   * the touchdown cost (5 times the sideways speed plus 4 times the tilt,
@@ -499,23 +499,23 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   ``dev_seeds(100)`` it lost 62 suite flights (at most 67), suite +24.0
   [+14.8, +33.2] against the start and +55.2 [+42.3, +69.1] against the
   expert, nominal +2.9 with none failed, and won 55.0% of the gate's 240
-  flights, the least the gate takes. On fresh development seeds (the suite
-  on ``dev_seeds(100, start=100)``, the gate on ``dev_seeds(60, start=100)``)
-  70 (at most 70), +22.3 [+14.0, +30.7] and +47.6 [+35.5, +60.6], nominal
-  +0.7, 60% of the gate. Without the margin it lost 62 and 72 and won 34 and
-  31% of the gate. It is one agent made of four 400,000-step runs, about 18
-  minutes of training on one core against the issue's 8, and it sits on the
-  edge of two tests. Four runs that fit the budget do not do it: four runs
-  of 175,000 steps (training seeds 10 to 13, 1.7-2.0 minutes each, 7.4 in
-  all) lost 78 and 83 with the margin (82 and 85 without), nominal -4.3 and
-  -3.4, and won 38 and 43% of the gate. Nor does it hold for four other runs of the same recipe: training seeds 4
-  to 7, run the same way (4.1-4.2 minutes each, two at a time), lost 165,
-  83, 107 and 67 suite flights on ``dev_seeds(100)`` one by one (seed 4: 47
-  in wind 15 and 32 under gravity -11.5, more than the expert's 135 in
-  all), and their mean lost 81 and 89 on the two sets of seeds, 88 and 92
-  with the margin (72 and 68% of the gate won). Seeds 0 to 3, on which the
-  recipe and every change above were tried, were kind to it: over the
-  eight training seeds the recipe loses 87.5 suite flights on the first
+  flights, the least the gate takes. On fresh development seeds (the suite on
+  ``dev_seeds(100, start=100)``, the gate on ``dev_seeds(60, start=100)``) 70
+  (at most 70), +22.3 [+14.0, +30.7] and +47.6 [+35.5, +60.6], nominal +0.7,
+  60% of the gate. Without the margin it lost 62 and 72 and won 34 and 31% of
+  the gate. It is one agent made of four 400,000-step runs, about 18 minutes
+  of training on one core against the issue's 8, and it sits on the edge of
+  two tests. Four runs that fit the budget do not do it: four runs of 175,000
+  steps (training seeds 10 to 13, 1.7-2.0 minutes each, 7.4 in all) lost 78
+  and 83 with the margin (82 and 85 without), nominal -4.3 and -3.4, and won
+  38 and 43% of the gate. Nor does it hold for four other runs of the same
+  recipe: training seeds 4 to 7, run the same way (4.1-4.2 minutes each, two
+  at a time), lost 165, 83, 107 and 67 suite flights on ``dev_seeds(100)`` one
+  by one (seed 4: 47 in wind 15 and 32 under gravity -11.5, more than the
+  expert's 135 in all), and their mean lost 81 and 89 on the two sets of
+  seeds, 88 and 92 with the margin (72 and 68% of the gate won). Seeds 0 to 3,
+  on which the recipe and every change above were tried, were kind to it: over
+  the eight training seeds the recipe loses 87.5 suite flights on the first
   100 development seeds, not 69.5.
 
 * The flights every pilot loses (scratch, 25 December, no training): ten
@@ -543,17 +543,18 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   (scratch, 25 December, the same recipe, the one-flag stand-still rule;
   suite failures on ``dev_seeds(100)``, at most 67), none a help:
 
-  * Smoothing (no more training): the argmax of the Q-values averaged over
-    16 fixed copies of the observation, its first six numbers jittered by
-    Gaussian noise of spread ``s``. Seed 2's last checkpoint lost 74, 72,
-    70, 71, 66 and 62 flights at ``s`` = 0, 0.01, 0.03, 0.06, 0.1 and 0.15,
-    and 434 at 0.2, where it stops landing; at 0.1 seed 0 lost 56 (60) and
-    seed 3 72 (82), and seed 4 134 (164) at 0.06. Wind 15 falls (seed 3: 16
-    flights lost to 8), the pushes stay. The returns pay for it: at ``s = 0.1``
-    seed 0 flies nominal physics 8.5 points below the start and gains +12.2
-    [+2.3, +21.6] over the suite, and wins 10% of the gate (35% unsmoothed).
-    A smoothed Q picks the best action for the neighbourhood, not for the
-    state, and in calm flight the Q-gaps are smaller than what it averages.
+  * Smoothing (no more training): the argmax of the Q-values averaged over 16
+    fixed copies of the observation, its first six numbers jittered by
+    Gaussian noise of spread ``s``. Seed 2's last checkpoint lost 74, 72, 70,
+    71, 66 and 62 flights at ``s`` = 0, 0.01, 0.03, 0.06, 0.1 and 0.15, and
+    434 at 0.2, where it stops landing; at 0.1 seed 0 lost 56 (60) and seed 3
+    72 (82), and seed 4 134 at 0.06 (164 at ``s = 0`` in this loop, 165 in the
+    others). Wind 15 falls (seed 3: 16 flights lost to 8), the pushes stay.
+    The returns pay for it: at ``s = 0.1`` seed 0 flies nominal physics 8.5
+    points below the start and gains +12.2 [+2.3, +21.6] over the suite, and
+    wins 10% of the gate (35% unsmoothed). A smoothed Q picks the best action
+    for the neighbourhood, not for the state, and in calm flight the Q-gaps
+    are smaller than what it averages.
   * An anchor to the expert's weights (L2-SP: ``0.01`` times their squared
     distance from the expert's, added to the TD loss). Without it a run's
     weights move 190-306 in squared distance, 90% of it in the middle layer,

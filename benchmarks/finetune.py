@@ -599,6 +599,23 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     (the same training seeds without them: 60-165): they gather about 80,
     which seeds 0 and 1 (60 and 62) beat, by luck as far as these runs
     tell.
+  * One step of policy iteration, to take the learner's own drift out of what
+    it trains on (scratch, 25 December, seeds 2 and 4, 4.5-4.6 minutes a run,
+    two at a time): the lander flew the expert (epsilon 0.05) for all 400,000
+    steps and the TD target bootstrapped on the expert's action at the next
+    state, so the network learned the expert's Q-values under the training
+    conditions, and the pilot scored is the argmax of those. The two lost 453
+    and 467 suite flights (seed 2's all crashes but one hover); seed 2's flew
+    nominal physics at -83.5 (63 of 100 crashed) and picked the expert's
+    action in 43% of the states of its own nominal flights. Why: each other
+    action is tried in about 1.25% of the states (epsilon over four actions),
+    so its Q-value is learned from little data and never corrected by flying
+    it; in the states of the expert's nominal flights (20 development seeds)
+    the best of the four Q-values lies 19.0 and 10.9 points above their mean
+    on average (1.7-1.9 for three of the recipe's learners, 1.3 for the
+    expert), and the argmax picks that noise. Double DQN corrects such an
+    error by flying the action it overrates; learning a fixed policy's values
+    does not.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

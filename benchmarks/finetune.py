@@ -54,12 +54,15 @@ over twice the issue's budget, loses 62 and 72, and with the margin below
 meets every test on both sets of seeds, at the edge of two; the mean of four
 runs on training seeds 4 to 7 loses 81 and 89, and those runs lose 67-165
 each: seeds 0 to 3, on which every change below was tried, are the
-recipe's good ones. An anchor to the expert's weights, chapter 6's safety
-cost in the training reward, or a later first gradient step each bring the
-bad runs back to about 80 flights lost and take the good ones up to it
-(64-86 over 14 runs): a re-roll of each run, as far as these few seeds
-tell, and none of them a recipe that meets the bar (one of the eight
-anchored runs loses 67 or fewer, against three of the eight without).
+recipe's good ones. The mean of all eight runs, about 35 minutes of
+training, loses 67 and 80 (64 and 79 with the margin): more runs of the
+recipe do not reach the bar on the fresh seeds. An anchor to the expert's
+weights, chapter 6's safety cost in the training reward, or a later first
+gradient step each bring the bad runs back to about 80 flights lost and
+take the good ones up to it (64-86 over 14 runs): a re-roll of each run, as
+far as these few seeds tell, and none of them a recipe that meets the bar
+(one of the eight anchored runs loses 67 or fewer, against three of the
+eight without).
 
 ``--crash-cost C`` makes a crash cost ``C`` more points in training (the bar
 counts failures, a return only pays -100 for one). With ``C = 100``
@@ -516,7 +519,16 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   seeds, 88 and 92 with the margin (72 and 68% of the gate won). Seeds 0 to 3,
   on which the recipe and every change above were tried, were kind to it: over
   the eight training seeds the recipe loses 87.5 suite flights on the first
-  100 development seeds, not 69.5.
+  100 development seeds, not 69.5. Nor does averaging more runs reach the
+  bar (scratch, 25 December, no more training): the mean of all eight runs'
+  Q-values, about 35 minutes of training on one core, lost 67 and 80 suite
+  flights on the two sets of seeds (at most 67 and 70). With the margin it
+  lost 64 and 79 and won 65 and 64% of the gate; it met every test on the
+  first 100 seeds (suite +26.2 [+17.4, +35.1] against the start) and missed
+  two on the fresh ones, the failures (79) and the suite's gain on the start
+  (+19.8 [+11.7, +28.2], where the bar asks +20). With the margin, pushed by
+  3 it lost 33 and 44 flights, against 29 and 35 that every pilot loses, and
+  in wind 15 13 and 17 (without it: 35 and 45, 12 and 15).
 
 * The flights every pilot loses (scratch, 25 December, no training): ten
   pilots (the expert, the start, and eight 400,000-step learners: the four

@@ -528,7 +528,7 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
   two on the fresh ones, the failures (79) and the suite's gain on the start
   (+19.8 [+11.7, +28.2], where the bar asks +20). With the margin, pushed by
   3 it lost 33 and 44 flights, against 29 and 35 that every pilot loses, and
-  in wind 15 13 and 17 (without it: 35 and 45, 12 and 15).
+  it lost 13 and 17 in wind 15 (without it: 35 and 45, 12 and 15).
 
 * The flights every pilot loses (scratch, 25 December, no training): ten
   pilots (the expert, the start, and eight 400,000-step learners: the four

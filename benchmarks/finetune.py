@@ -628,6 +628,25 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     expert), and the argmax picks that noise. Double DQN corrects such an
     error by flying the action it overrates; learning a fixed policy's values
     does not.
+  * More experience for each gradient step (scratch, 25 December, seeds 2
+    and 3, 7.0-7.3 minutes a run, two at a time): 1,600,000 env steps with
+    one gradient step every 16 (``train_frequency``) instead of 400,000 and
+    every 4, so the same 100,000 gradient steps learn from four times the
+    flights, as four separate runs do between them. The last checkpoints
+    lost 120 and 92 suite flights (74 and 82 without) and 120 and 86 on fresh
+    development seeds (76 and 94); gravity -11.5, inside the training
+    distribution, took 21 and 9 of them, wind 15 39 and 22. With the margin
+    (``m = 2, h = 0.25``) 141 and 99, and 50 and 69% of the gate. Replaying
+    each flight less makes a run worse, not steadier: what separate runs
+    average out is not a want of data.
+  * A touchdown rule at evaluation (scratch, 25 December, no training),
+    since the crashes in wind 15 come with a tilt at the touch and the main
+    engine after it (above): the main engine is not fired while a leg flag
+    reads 1 and the tilt exceeds ``A``. Seeds 0 and 1 lost 67 and 72 suite
+    flights at ``A = 0.25`` rad and 72 and 80 at ``A = 0.15`` (60 and 62
+    without; wind 15: 18 and 21, then 22 and 25, against 13 and 13). The
+    engine after the touch is the learner trying to save the flight, not
+    what ends it.
 
 On one core of the course's 2-core machine (two runs at a time) a run of
 400,000 steps took 5.4-5.9 minutes, its four checkpoints' rows included; one

@@ -635,15 +635,15 @@ ground). Measured on 22 December, observation only, ``--average 1e-4 --decay``,
     flights, as four separate runs do between them. The last checkpoints
     lost 120 and 92 suite flights (74 and 82 without) and 120 and 86 on fresh
     development seeds (76 and 94); gravity -11.5, inside the training
-    distribution, took 21 and 9 of them, wind 15 39 and 22. With the margin
-    (``m = 2, h = 0.25``) 141 and 99, and 50 and 69% of the gate. The other
-    way, 200,000 env steps with one gradient step every 2 (the same 100,000
-    gradient steps on half the flights; 3.7 and 4.1 minutes a run), the two
-    seeds lost 76 and 83, and 88 and 88 on fresh seeds, gaining +10.6 and
-    +1.8 over the suite against the start (the bar asks +20). Replaying
-    each flight less makes a run worse, not steadier, and replaying it more
-    makes it no better: what separate runs average out is not a want of
-    data.
+    distribution, took 21 and 9 of them, and wind 15 took 39 and 22. With
+    the margin (``m = 2, h = 0.25``) 141 and 99, and 50 and 69% of the gate.
+    The other way, 200,000 env steps with one gradient step every 2 (the
+    same 100,000 gradient steps on half the flights; 3.7 and 4.1 minutes a
+    run), the two seeds lost 76 and 83, and 88 and 88 on fresh seeds,
+    gaining +10.6 and +1.8 over the suite against the start (the bar asks
+    +20). Replaying each flight less makes a run worse, not steadier, and
+    replaying it more makes it no better: what separate runs average out is
+    not a want of data.
   * A touchdown rule at evaluation (scratch, 25 December, no training),
     since the crashes in wind 15 come with a tilt at the touch and the main
     engine after it (above): the main engine is not fired while a leg flag
